@@ -1,0 +1,3 @@
+"""Placeholder; replaced by the click front end."""
+def main():
+    print("mdfilm")

@@ -1,0 +1,21 @@
+"""Force terms, one module each; the registry maps physics names to classes.
+
+Adding a term: write ``forces/<name>.py`` with a :class:`~mdfilm.forces.base.Term` subclass
+and add one line here.
+"""
+from .base import Term
+from .bending import Bending
+from .contact import Contact
+from .gravity_linear import GravityLinear
+from .indenter import Indenter
+from .liquid_springs import LiquidSprings
+from .stretch import Stretch
+from .tilted_gravity import TiltedGravity
+
+TERMS: dict[str, type[Term]] = {
+    cls.name: cls
+    for cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter)
+}
+
+__all__ = ["TERMS", "Term", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
+           "TiltedGravity", "Contact", "Indenter"]

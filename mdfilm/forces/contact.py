@@ -1,0 +1,105 @@
+"""Contact repulsion between non-bonded sheet particles (paper SI).
+
+``f = K_c sin(pi r / r_c)`` for ``r < r_c``, i.e. ``U = (K_c r_c / pi)(1 + cos(pi r / r_c))``
+(LAMMPS ``pair soft`` with ``A = K_c r_c / pi``). Pairs come from a
+:class:`~mdfilm.neighbors.NeighborList` over the sheet particles.
+
+Excluded pairs, exactly: the pairs joined by a sheet bond. (Two sheet particles that share a
+triangle are always joined by one of its edges, so "sharing a triangle" adds nothing.) The two
+wing vertices of a hinge (``i`` and ``l``, ``sqrt(3) a`` apart when flat) are *not* excluded:
+their repulsion is what stops a crease folding completely flat. The cut-off must lie in
+``(a/sqrt(3), sqrt(3) a)``: below, a particle can pass through a triangle (whose vertices are
+``a/sqrt(3)`` from its centroid); above, second neighbours of the flat sheet repel.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ..neighbors import NeighborList
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import Term, virial_args
+
+
+@nb.njit(parallel=True, cache=True)
+def contact_kernel(pos, box, pairs, Kc, rc, fbuf, ebuf, vbuf, want_virial):
+    nchunk = fbuf.shape[0]
+    npair = pairs.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    rc2 = rc * rc
+    w = np.pi / rc
+    A = Kc / w
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, npair)
+        e = 0.0
+        for b in range(lo, hi):
+            i = pairs[b, 0]
+            j = pairs[b, 1]
+            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
+            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
+            dz = pos[j, 2] - pos[i, 2]
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= rc2:
+                continue
+            r = np.sqrt(r2)
+            e += A * (1.0 + np.cos(w * r))
+            s = Kc * np.sin(w * r) / r if r > 0.0 else 0.0  # repulsive: along +d on j
+            fx, fy, fz = s * dx, s * dy, s * dz
+            fbuf[c, j, 0] += fx
+            fbuf[c, j, 1] += fy
+            fbuf[c, j, 2] += fz
+            fbuf[c, i, 0] -= fx
+            fbuf[c, i, 1] -= fy
+            fbuf[c, i, 2] -= fz
+            if want_virial:
+                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
+                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+        ebuf[c] = e
+
+
+class Contact(Term):
+    """Sheet self-contact.
+
+    Parameters
+    ----------
+    members : (n,) int64
+        Sheet particles.
+    excluded_bonds : (nb, 2) int64
+        Sheet bonds (their pairs are excluded).
+    box : (2,) float64
+        Periodic lengths.
+    strength : float
+        ``K_c`` in ``gamma a``.
+    cutoff : float
+        ``r_c`` in ``a``.
+    skin : float
+        Verlet skin in ``a``.
+    """
+
+    name = "contact"
+    internal = True
+
+    def __init__(self, members, excluded_bonds, box, strength: float, cutoff: float,
+                 skin: float = 0.3, n_particles: int | None = None):
+        self.strength = float(strength)
+        self.cutoff = float(cutoff)
+        self.nlist = NeighborList(members, excluded_bonds, box, cutoff, skin,
+                                  n_particles=n_particles)
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        self.nlist.update(pos)
+        pairs = self.nlist.pairs
+        if len(pairs) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        contact_kernel(pos, box, pairs, self.strength, self.cutoff, fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def omega2_bound(self):
+        # |df/dr| <= pi K_c / r_c per pair; allow six simultaneous contacts per particle
+        return 6.0 * np.pi * self.strength / self.cutoff
+
+    def params(self):
+        return {"strength": self.strength, "cutoff": self.cutoff, "skin": self.nlist.skin}

@@ -1,0 +1,80 @@
+"""Gravity for small slopes: ``F_z = -(sqrt(3)/2) a^2 rho g z`` on each particle.
+
+Each particle carries its flat reference area ``A0 = sqrt(3)/2 a^2`` of liquid column: the
+energy is ``sum_i (1/2) rho g A0 z_i^2`` and the lifted volume it weights is
+``V = -sum_i A0 z_i``, so that at equilibrium the indenter force equals ``rho g V``
+(Archimedes). Valid while the slope is small (a tilted area element lifts less liquid than its
+reference area: see :mod:`mdfilm.forces.tilted_gravity`).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds
+from .base import Term, virial_args
+
+SQRT3 = float(np.sqrt(3.0))
+
+
+@nb.njit(parallel=True, cache=True)
+def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
+    nchunk = fbuf.shape[0]
+    n = members.shape[0]
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, n)
+        e = 0.0
+        for m in range(lo, hi):
+            i = members[m]
+            z = pos[i, 2]
+            e += 0.5 * kg * z * z
+            fbuf[c, i, 2] -= kg * z
+            if want_virial:  # external: W_i = r_i (x) f_i, absolute positions
+                add_virial(vbuf, c, i, 1.0, pos[i, 0], pos[i, 1], z, 0.0, 0.0, -kg * z)
+        ebuf[c] = e
+
+
+@nb.njit(cache=True)
+def _sum_z(pos, members):
+    s = 0.0
+    for m in range(members.shape[0]):
+        s += pos[members[m], 2]
+    return s
+
+
+class GravityLinear(Term):
+    """Linear (per-particle) gravity.
+
+    Parameters
+    ----------
+    members : (n,) int64
+        Particles that feel gravity (all by default; sheet only in the paper's variant).
+    weight_density : float
+        ``rho g`` in units of ``gamma / a^2``, i.e. ``(a / l_c)^2``.
+    """
+
+    name = "gravity_linear"
+    internal = False
+
+    def __init__(self, members: np.ndarray, weight_density: float):
+        self.members = np.ascontiguousarray(members, dtype=np.int64)
+        self.weight_density = float(weight_density)
+        self.area = SQRT3 / 2.0
+        self.kg = self.area * self.weight_density
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        v, want = virial_args(vbuf)
+        gravity_linear_kernel(pos, self.members, self.kg, fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def volume(self, pos, box) -> float:
+        """Lifted volume ``-sum A0 z_i`` in ``a^3``, weighted as this term weights gravity."""
+        return -self.area * _sum_z(pos, self.members)
+
+    def omega2_bound(self):
+        return self.kg
+
+    def params(self):
+        return {"weight_density": self.weight_density, "k": self.kg,
+                "n_members": len(self.members)}

@@ -1,0 +1,119 @@
+"""Spherical indenter, as LAMMPS ``fix indent sphere``.
+
+A sphere of radius ``R_i`` centred on the z axis at height ``z_c`` pushes every particle
+inside it outwards with ``|f| = K (R_i - r)^2`` (energy ``K (R_i - r)^3 / 3``), ``r`` the
+particle's distance from the centre (minimum image in xy). The centre is moved by the
+protocol; the depth is ``delta = R_i - z_c`` (how far the sphere's lowest point is below the
+flat interface z = 0). The reaction ``F = -sum_i f_z,i`` is the force the film exerts on the
+probe, positive when it pushes back.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import Term, virial_args
+
+
+@nb.njit(parallel=True, cache=True)
+def indenter_kernel(pos, box, cx, cy, cz, radius, K, fbuf, ebuf, reac, vbuf, want_virial):
+    """Energy per chunk into ``ebuf``; per-chunk reaction (force on the sphere) into ``reac``."""
+    nchunk = fbuf.shape[0]
+    n = pos.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    R2 = radius * radius
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, n)
+        e = 0.0
+        rx = 0.0
+        ry = 0.0
+        rz = 0.0
+        for i in range(lo, hi):
+            dz = pos[i, 2] - cz
+            if dz * dz >= R2:
+                continue
+            dx = min_image(pos[i, 0] - cx, Lx, iLx)
+            dy = min_image(pos[i, 1] - cy, Ly, iLy)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= R2:
+                continue
+            r = np.sqrt(r2)
+            p = radius - r
+            e += K * p * p * p / 3.0
+            s = K * p * p / r if r > 0.0 else 0.0
+            fx, fy, fz = s * dx, s * dy, s * dz
+            fbuf[c, i, 0] += fx
+            fbuf[c, i, 1] += fy
+            fbuf[c, i, 2] += fz
+            rx -= fx
+            ry -= fy
+            rz -= fz
+            if want_virial:
+                add_virial(vbuf, c, i, 1.0, pos[i, 0], pos[i, 1], pos[i, 2], fx, fy, fz)
+        ebuf[c] = e
+        reac[c, 0] = rx
+        reac[c, 1] = ry
+        reac[c, 2] = rz
+
+
+class Indenter(Term):
+    """Spherical indenter on the z axis.
+
+    Parameters
+    ----------
+    radius : float
+        ``R_i`` in units of ``a``.
+    stiffness : float
+        ``K`` in units of ``gamma / a`` (force per length squared).
+    depth : float
+        Initial depth ``delta`` (``a``); the centre sits at ``z_c = R_i - delta``.
+    max_force : float
+        The largest reaction expected in the run (``gamma a``), for the stability bound.
+    """
+
+    name = "indenter"
+    internal = False
+
+    def __init__(self, radius: float, stiffness: float, depth: float = 0.0,
+                 max_force: float = 0.0, centre_xy=(0.0, 0.0)):
+        self.radius = float(radius)
+        self.stiffness = float(stiffness)
+        self.max_force = float(max_force)
+        self.cx, self.cy = float(centre_xy[0]), float(centre_xy[1])
+        self.depth = float(depth)
+        self.reaction = np.zeros(3)
+        self._reac = np.zeros((1, 3))
+
+    @property
+    def depth(self) -> float:
+        return self.radius - self.cz
+
+    @depth.setter
+    def depth(self, value: float) -> None:
+        self.cz = self.radius - float(value)
+
+    @property
+    def force(self) -> float:
+        """Last computed ``F = -sum f_z`` (the film pushing the probe up), ``gamma a``."""
+        return float(self.reaction[2])
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        nchunk = fbuf.shape[0]
+        if self._reac.shape[0] != nchunk:
+            self._reac = np.zeros((nchunk, 3))
+        v, want = virial_args(vbuf)
+        indenter_kernel(pos, box, self.cx, self.cy, self.cz, self.radius, self.stiffness,
+                        fbuf, ebuf, self._reac, v, want)
+        self.reaction = self._reac.sum(axis=0)
+        return float(ebuf.sum())
+
+    def omega2_bound(self):
+        # d|f|/dr = 2 K p; one particle carrying the whole max force has p = sqrt(F/K)
+        return 2.0 * np.sqrt(self.stiffness * max(self.max_force, 0.0))
+
+    def params(self):
+        return {"radius": self.radius, "stiffness": self.stiffness, "depth": self.depth,
+                "max_force": self.max_force}

@@ -1,0 +1,78 @@
+"""Liquid surface as zero-rest-length springs: ``U = (1/(2 sqrt(3))) gamma sum_ij r_ij^2``.
+
+Acts on every bond with at least one liquid end. Per bond ``k/2 r^2`` with ``k = gamma/sqrt(3)``:
+for an equilateral lattice of spacing ``a`` this gives an isotropic tension ``gamma`` (Giomi &
+Mahadevan 2012). Zero rest length needs no square root, and is regular at ``r = 0``.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import Term, virial_args
+
+SQRT3 = float(np.sqrt(3.0))
+
+
+@nb.njit(parallel=True, cache=True)
+def liquid_springs_kernel(pos, box, bonds, k, fbuf, ebuf, vbuf, want_virial):
+    nchunk = fbuf.shape[0]
+    nbond = bonds.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, nbond)
+        e = 0.0
+        for b in range(lo, hi):
+            i = bonds[b, 0]
+            j = bonds[b, 1]
+            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
+            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
+            dz = pos[j, 2] - pos[i, 2]
+            e += 0.5 * k * (dx * dx + dy * dy + dz * dz)
+            fx, fy, fz = -k * dx, -k * dy, -k * dz
+            fbuf[c, j, 0] += fx
+            fbuf[c, j, 1] += fy
+            fbuf[c, j, 2] += fz
+            fbuf[c, i, 0] -= fx
+            fbuf[c, i, 1] -= fy
+            fbuf[c, i, 2] -= fz
+            if want_virial:
+                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
+                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+        ebuf[c] = e
+
+
+class LiquidSprings(Term):
+    """Zero-rest-length springs of the liquid surface.
+
+    Parameters
+    ----------
+    bonds : (nb, 2) int64
+        Bonds with at least one liquid particle.
+    surface_tension : float
+        ``gamma`` in reduced units (1 by construction of the units; kept explicit).
+    """
+
+    name = "liquid_springs"
+    internal = True
+
+    def __init__(self, bonds: np.ndarray, surface_tension: float = 1.0):
+        self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
+        self.surface_tension = float(surface_tension)
+        self.k = self.surface_tension / SQRT3
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.bonds) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        liquid_springs_kernel(pos, box, self.bonds, self.k, fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def omega2_bound(self):
+        return 6.0 * self.k if len(self.bonds) else 0.0
+
+    def params(self):
+        return {"surface_tension": self.surface_tension, "k": self.k, "n_bonds": len(self.bonds)}

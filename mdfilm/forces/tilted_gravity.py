@@ -1,0 +1,128 @@
+"""Gravity for large slopes: ``U = (1/2) rho g A_xy zbar^2`` per triangle (paper SI).
+
+``A_xy`` is the triangle's *signed* area projected on the xy plane (positive for the
+counter-clockwise flat state), ``zbar`` its centroid height. The lifted volume is
+``V = -sum A_xy zbar``: a tilted element lifts less liquid than its reference area, and a
+triangle flipped over by a fold counts negatively, so the sum stays the true volume of liquid
+under the interface. Forces are the exact gradient:
+``f_x^i = -(1/2) rho g zbar^2 dA/dx_i``, ``f_y^i = -(1/2) rho g zbar^2 dA/dy_i``,
+``f_z^i = -(1/3) rho g zbar A``.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import Term, virial_args
+
+
+@nb.njit(parallel=True, cache=True)
+def tilted_gravity_kernel(pos, box, tris, rg, fbuf, ebuf, vbuf, want_virial):
+    nchunk = fbuf.shape[0]
+    nt = tris.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    third = 1.0 / 3.0
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, nt)
+        e = 0.0
+        for t in range(lo, hi):
+            p1 = tris[t, 0]
+            p2 = tris[t, 1]
+            p3 = tris[t, 2]
+            # xy relative to vertex 1 (minimum image); z absolute (not periodic)
+            x2 = min_image(pos[p2, 0] - pos[p1, 0], Lx, iLx)
+            y2 = min_image(pos[p2, 1] - pos[p1, 1], Ly, iLy)
+            x3 = min_image(pos[p3, 0] - pos[p1, 0], Lx, iLx)
+            y3 = min_image(pos[p3, 1] - pos[p1, 1], Ly, iLy)
+            A = 0.5 * (x2 * y3 - x3 * y2)
+            zb = (pos[p1, 2] + pos[p2, 2] + pos[p3, 2]) * third
+            e += 0.5 * rg * A * zb * zb
+            h = 0.25 * rg * zb * zb  # (1/2) rho g zbar^2 * (1/2) from dA
+            # dA/dx1 = (y2 - y3)/2 with y1 = 0, etc.
+            f1x = -h * (y2 - y3)
+            f2x = -h * (y3)
+            f3x = -h * (-y2)
+            f1y = -h * (x3 - x2)
+            f2y = -h * (-x3)
+            f3y = -h * (x2)
+            fz = -third * rg * zb * A
+            fbuf[c, p1, 0] += f1x
+            fbuf[c, p1, 1] += f1y
+            fbuf[c, p1, 2] += fz
+            fbuf[c, p2, 0] += f2x
+            fbuf[c, p2, 1] += f2y
+            fbuf[c, p2, 2] += fz
+            fbuf[c, p3, 0] += f3x
+            fbuf[c, p3, 1] += f3y
+            fbuf[c, p3, 2] += fz
+            if want_virial:
+                # external field: W = sum_k r_k f_k with absolute (unwrapped) positions, split
+                # equally; the membrane-stress analysis leaves external terms out
+                x1, y1, z1 = pos[p1, 0], pos[p1, 1], pos[p1, 2]
+                for p in (p1, p2, p3):
+                    add_virial(vbuf, c, p, third, x1, y1, z1, f1x, f1y, fz)
+                    add_virial(vbuf, c, p, third, x1 + x2, y1 + y2, pos[p2, 2], f2x, f2y, fz)
+                    add_virial(vbuf, c, p, third, x1 + x3, y1 + y3, pos[p3, 2], f3x, f3y, fz)
+        ebuf[c] = e
+
+
+@nb.njit(cache=True)
+def _volume(pos, box, tris):
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    v = 0.0
+    for t in range(tris.shape[0]):
+        p1 = tris[t, 0]
+        p2 = tris[t, 1]
+        p3 = tris[t, 2]
+        x2 = min_image(pos[p2, 0] - pos[p1, 0], Lx, iLx)
+        y2 = min_image(pos[p2, 1] - pos[p1, 1], Ly, iLy)
+        x3 = min_image(pos[p3, 0] - pos[p1, 0], Lx, iLx)
+        y3 = min_image(pos[p3, 1] - pos[p1, 1], Ly, iLy)
+        A = 0.5 * (x2 * y3 - x3 * y2)
+        v -= A * (pos[p1, 2] + pos[p2, 2] + pos[p3, 2]) / 3.0
+    return v
+
+
+class TiltedGravity(Term):
+    """Tilted-triangle gravity.
+
+    Parameters
+    ----------
+    triangles : (nt, 3) int64
+        Counter-clockwise triangles that feel gravity (all, or the sheet's in the paper's
+        variant).
+    weight_density : float
+        ``rho g`` in units of ``gamma / a^2``.
+    """
+
+    name = "tilted_gravity"
+    internal = False
+
+    def __init__(self, triangles: np.ndarray, weight_density: float):
+        self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
+        self.weight_density = float(weight_density)
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.triangles) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        tilted_gravity_kernel(pos, box, self.triangles, self.weight_density, fbuf, ebuf, v,
+                              want)
+        return float(ebuf.sum())
+
+    def volume(self, pos, box) -> float:
+        """Lifted volume ``-sum A_xy zbar`` in ``a^3`` (signed projected triangles)."""
+        return float(_volume(pos, box, self.triangles))
+
+    def omega2_bound(self):
+        # f_z = -(1/3) rho g A zbar: d f_z / dz = rho g A / 9 per triangle and vertex, 6
+        # triangles per particle, Gershgorin x3 (three vertices) -> 6 * 3 * (sqrt3/4)/9 rho g;
+        # the in-plane part is second order in z. Bounded by the linear value sqrt(3)/2 rho g.
+        return float(np.sqrt(3.0) / 2.0 * self.weight_density)
+
+    def params(self):
+        return {"weight_density": self.weight_density, "n_triangles": len(self.triangles)}

@@ -1,0 +1,72 @@
+"""Reduced units used inside the engine.
+
+Every physical input and output of mdfilm is SI. Inside, lengths are measured in the lattice
+spacing ``a`` and energies in ``gamma * a**2`` (gamma the liquid's surface tension), so that the
+numbers the kernels see are of order one:
+
+=============  ==================  ============================================
+quantity       reduced unit         SI value of one reduced unit
+=============  ==================  ============================================
+length         ``a``                ``a`` [m]
+energy         ``gamma a^2``        ``gamma * a**2`` [J]
+force          ``gamma a``          ``gamma * a`` [N]
+tension        ``gamma``            ``gamma`` [N/m]  (Y and stresses)
+bending        ``gamma a^2``        ``gamma * a**2`` [J]  (B)
+weight/area    ``gamma / a^2``      ``gamma / a**2`` [N/m^3]  (rho g)
+=============  ==================  ============================================
+
+Masses (1 per particle), time and temperature have no physical meaning in this model — only
+quasi-static equilibria are physical — so they are numerical controls given and logged in
+reduced units: mass 1, time unit ``tau = sqrt(m a^2 / (gamma a^2)) = 1``, and ``kT`` in
+``gamma a^2``. The "time" column of ``force.csv`` is that reduced time (or the relaxation count
+in quasi-static mode) and is labelled so.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ReducedUnits:
+    """Conversion between SI and the engine's reduced units.
+
+    Parameters
+    ----------
+    spacing : float
+        Lattice spacing ``a`` in m.
+    surface_tension : float
+        Liquid surface tension ``gamma`` in N/m.
+    """
+
+    spacing: float
+    surface_tension: float
+
+    @property
+    def length(self) -> float:
+        """One reduced length in m."""
+        return self.spacing
+
+    @property
+    def energy(self) -> float:
+        """One reduced energy in J."""
+        return self.surface_tension * self.spacing**2
+
+    @property
+    def force(self) -> float:
+        """One reduced force in N."""
+        return self.surface_tension * self.spacing
+
+    @property
+    def tension(self) -> float:
+        """One reduced tension (force per length) in N/m."""
+        return self.surface_tension
+
+    @property
+    def volume(self) -> float:
+        """One reduced volume in m^3."""
+        return self.spacing**3
+
+    @property
+    def weight_density(self) -> float:
+        """One reduced rho*g (force per volume) in N/m^3."""
+        return self.surface_tension / self.spacing**2
