@@ -34,11 +34,12 @@ from .rng import normal, step_key
 
 
 @nb.njit(parallel=True, cache=True)
-def _baoab_bao_a(pos, vel, f, dt, inv_m, c1, sigma, key, noise):
+def _baoab_bao_a(pos, vel, f, dt, inv_m, c1, sigma, seed, step, noise):
     """B, A, O, A of one BAOAB step; returns sum(v^2) right after O."""
     n = pos.shape[0]
     h = 0.5 * dt
     s = 0.0
+    key = step_key(seed, step)
     for i in prange(n):
         for a in range(3):
             v = vel[i, a] + h * f[i, a] * inv_m
@@ -121,9 +122,8 @@ class Langevin:
         noise = sigma > 0.0
         h = 0.5 * self.dt * inv_m
         for _ in range(n):
-            key = step_key(self.seed, self.step_count) if noise else np.uint64(0)
             self.sum_v2_mid = _baoab_bao_a(self.pos, self.vel, self.f, self.dt, inv_m, c1,
-                                           sigma, key, noise)
+                                           sigma, self.seed, self.step_count, noise)
             self.energy = self.force_fn(self.pos, self.f)
             self.sum_v2_full = _kick(self.vel, self.f, h)
             self.step_count += 1

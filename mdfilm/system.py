@@ -84,6 +84,7 @@ class System:
         :attr:`energies`. ``terms`` restricts the evaluation (tests, analysis)."""
         pos = self.pos if pos is None else pos
         out = self.force if out is None else out
+        numba.set_num_threads(self.threads)  # this system's thread count (1 = serial path)
         zero3(self._fbuf)
         total = 0.0
         for t in (self.terms if terms is None else terms):

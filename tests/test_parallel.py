@@ -1,0 +1,55 @@
+"""The serial path (one chunk, one thread) and the parallel path give the same forces and the
+same trajectory: they differ only by the order of floating-point sums."""
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from mdfilm.integrate import FIRE, Langevin
+
+from engine_fixtures import all_terms, make_system, rough_configuration, small_lattice
+
+pytestmark = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2,
+                                reason="needs at least 2 numba threads")
+
+
+def test_parallel_forces_equal_serial():
+    lat = small_lattice(24, 7.0)
+    pos = rough_configuration(lat)
+    ser = make_system(lat, all_terms(lat), pos, threads=1)
+    par = make_system(lat, all_terms(lat), pos, threads=2)
+    fs, fp = np.zeros_like(pos), np.zeros_like(pos)
+    es = ser.compute(pos, fs)
+    ep = par.compute(pos, fp)
+    assert par.threads == 2 and ser.threads == 1
+    assert np.abs(fs - fp).max() <= 1e-12 * np.abs(fs).max()
+    assert ep == pytest.approx(es, rel=1e-12)
+    vs, vp = ser.virial(pos), par.virial(pos)
+    assert np.abs(vs - vp).max() <= 1e-12 * np.abs(vs).max()
+
+
+def test_parallel_trajectory_equals_serial():
+    lat = small_lattice(24, 7.0)
+    x0 = rough_configuration(lat, xy=0.05, z=0.1)
+    out = []
+    for threads in (1, 2):
+        system = make_system(lat, all_terms(lat, indenter_depth=0.3), x0, threads=threads)
+        dt = 0.3 / system.omega_max()
+        integ = Langevin(system.compute, system.pos, system.vel, dt=dt, damping=0.5,
+                         kT=1e-4, seed=7)
+        integ.step(100)
+        out.append(system.pos.copy())
+    assert np.abs(out[0] - out[1]).max() <= 1e-9
+
+
+def test_fire_serial_equals_parallel():
+    lat = small_lattice(16, 5.0)
+    x0 = rough_configuration(lat, xy=0.05, z=0.1)
+    out = []
+    for threads in (1, 2):
+        system = make_system(lat, all_terms(lat, indenter_depth=0.3), x0, threads=threads)
+        w = system.omega_max()
+        FIRE(system.compute, system.pos, dt=0.3 / w, dt_max=1.0 / w, max_iter=300).minimize()
+        out.append(system.pos.copy())
+    assert np.abs(out[0] - out[1]).max() <= 1e-9
