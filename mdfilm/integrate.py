@@ -87,10 +87,15 @@ class Langevin:
         Noise seed.
     step : int
         Step counter to start from (restarts).
+    force : (N, 3) float64, optional
+        Array to hold the forces (default: a new one).
+    pre_force : callable, optional
+        ``pre_force(step)`` is called before each force evaluation with the index of the step
+        whose forces are computed (a moving indenter sets its position there).
     """
 
     def __init__(self, force_fn, pos, vel, mass=1.0, dt=0.01, damping=0.0, kT=0.0, seed=0,
-                 step=0, force=None):
+                 step=0, force=None, pre_force=None):
         self.force_fn = force_fn
         self.pos = pos
         self.vel = vel
@@ -101,7 +106,8 @@ class Langevin:
         self.seed = int(seed)
         self.step_count = int(step)
         self.f = np.zeros_like(pos) if force is None else force
-        self.energy = self.force_fn(self.pos, self.f)
+        self.pre_force = pre_force
+        self.energy = self.refresh_forces()
         self.sum_v2_mid = 0.0
         self.sum_v2_full = float(np.einsum("ij,ij->", vel, vel))
 
@@ -111,6 +117,8 @@ class Langevin:
 
     def refresh_forces(self) -> float:
         """Recompute forces after an external change (indenter moved, positions edited)."""
+        if self.pre_force is not None:
+            self.pre_force(self.step_count)
         self.energy = self.force_fn(self.pos, self.f)
         return self.energy
 
@@ -124,6 +132,8 @@ class Langevin:
         for _ in range(n):
             self.sum_v2_mid = _baoab_bao_a(self.pos, self.vel, self.f, self.dt, inv_m, c1,
                                            sigma, self.seed, self.step_count, noise)
+            if self.pre_force is not None:
+                self.pre_force(self.step_count + 1)
             self.energy = self.force_fn(self.pos, self.f)
             self.sum_v2_full = _kick(self.vel, self.f, h)
             self.step_count += 1

@@ -1,0 +1,346 @@
+"""The indentation protocol: relax the flat film, then push the indenter down (and optionally
+back up), recording the force, the energies and the geometry at every scheduled depth.
+
+Two protocols, both displacement-controlled with the indenter's centre moving down:
+
+``quasistatic`` (default)
+    At each depth of the schedule, FIRE relaxes the film to mechanical equilibrium
+    (max per-particle force below ``relax_ftol``), warm-started from the previous depth. A
+    seeded, small z-imperfection is added once, after the flat relaxation, so that symmetric
+    states can wrinkle. "time" is the cumulative relaxation count.
+``dynamic``
+    The paper's protocol: damped Langevin dynamics with the indenter moving down at a constant
+    speed; a record is taken each time it passes a scheduled depth. "time" is reduced time.
+
+All quantities here are reduced (:mod:`mdfilm.units`); :mod:`mdfilm.run` converts to SI.
+The full state needed to continue a run bit for bit is :meth:`Simulation.state`.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .integrate import FIRE, Langevin
+from .scene import Scene
+from .system import System
+
+#: Largest penetration of a particle into the probe (in units of max(R_i, a)) accepted for a
+#: predicted quasi-static move; beyond it the move is split in halves.
+MAX_PENETRATION = 0.2
+
+
+@dataclass
+class Record:
+    """One recorded point of the force curve (reduced units)."""
+
+    step: int
+    time: float
+    depth: float
+    force: float
+    energies: dict
+    volume: float
+    edge_radius: float
+    archimedes: float
+    fmax: float
+    converged: bool
+    n_iter: int
+    phase: str
+
+
+@dataclass
+class StopRun(Exception):
+    """Raised by a guard to stop the run with a diagnosis."""
+
+    message: str
+    state: dict = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class Simulation:
+    """Runs one scene's indentation.
+
+    Parameters
+    ----------
+    scene : Scene
+    system : System, optional
+        Built from the scene when omitted.
+    log : callable
+        ``log(str)`` for progress and diagnostics.
+    """
+
+    def __init__(self, scene: Scene, system: System | None = None, log=None):
+        self.scene = scene
+        self.cfg = scene.config
+        self.system = system if system is not None else scene.build_system()
+        self.log = log or (lambda s: None)
+        self.indenter = self.system.term("indenter")
+        g = scene.gravity_term
+        self.gravity = self.system.term(g) if g else None
+        self.records: list[Record] = []
+        self.dt, self.dt_limit = scene.time_step(self.system)
+        self.step = 0          # integration steps or relaxation iterations so far
+        self.time = 0.0
+        self.index = 0         # next entry of the schedule
+        self.phase = "relax"   # relax -> load (-> unload) -> done
+        self.relaxed = False
+        self.wall = 0.0
+        p = self.cfg.protocol
+        load = scene.depth_schedule()
+        self.schedule = np.concatenate([load, load[::-1][1:]]) if p.unload else load
+        self.n_load = len(load)
+
+    # ------------------------------------------------------------------ measurement
+    def volume(self) -> float:
+        """Lifted volume (a^3), weighted as the active gravity term weights it."""
+        pos = self.system.pos
+        if self.gravity is not None:
+            return self.gravity.volume(pos, self.system.box)
+        return -np.sqrt(3.0) / 2.0 * float(pos[:, 2].sum())
+
+    def edge_radius(self) -> float:
+        ring = self.scene.lattice.edge_ring
+        if len(ring) == 0:
+            return 0.0
+        p = self.system.pos[ring]
+        return float(np.hypot(p[:, 0], p[:, 1]).mean())
+
+    def archimedes(self, force: float, volume: float) -> float:
+        """``|F - rho g V| / F``: zero at equilibrium when gravity acts on the whole
+        interface (a necessary condition of equilibrium). NaN when gravity is not on the
+        whole interface or the force is zero."""
+        if self.gravity is None or self.cfg.physics.gravity_on != "interface" or force == 0:
+            return float("nan")
+        return abs(force - self.scene.weight_density * volume) / abs(force)
+
+    def measure(self, fmax: float, converged: bool, n_iter: int) -> Record:
+        F = self.indenter.force
+        V = self.volume()
+        return Record(step=self.step, time=self.time, depth=self.indenter.depth, force=F,
+                      energies=dict(self.system.energies), volume=V,
+                      edge_radius=self.edge_radius(), archimedes=self.archimedes(F, V),
+                      fmax=fmax, converged=converged, n_iter=n_iter,
+                      phase="load" if self.index < self.n_load else "unload")
+
+    def max_force(self) -> float:
+        f = self.system.force
+        return float(np.sqrt(np.einsum("ij,ij->i", f, f).max()))
+
+    # ------------------------------------------------------------------ protocol
+    def forces(self, pos, out) -> float:
+        """The system's forces with their mean in-plane part removed.
+
+        A periodic bath has a free uniform translation in x and y that nothing in the model
+        restrains (in the experiment the bath is held at infinity); left free, the film drifts
+        off the axis of a small indenter. Removing the mean in-plane force holds the centre of
+        mass fixed in x and y (a constraint, not a force: the indenter's own reaction and all
+        energies are untouched)."""
+        e = self.system.compute(pos, out)
+        out[:, :2] -= out[:, :2].mean(axis=0)
+        return e
+
+    def _fire(self) -> FIRE:
+        w = self.system.omega_max()
+        p = self.cfg.protocol
+        tol = getattr(p, "archimedes_tol", 1e-4)
+
+        def archimedes_ok() -> bool:
+            # necessary condition of equilibrium, cheap: |F - rho g V| / F (NaN when gravity
+            # is not on the whole interface: then only the force criterion applies)
+            F = self.indenter.force
+            if abs(F) < 1e-12:
+                return True
+            r = self.archimedes(F, self.volume())
+            return not (r > tol)
+
+        return FIRE(self.forces, self.system.pos, mass=self.system.mass,
+                    dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
+                    max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
+
+    def relax_flat(self) -> None:
+        """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)
+        with the indenter just touching, then seed the imperfection."""
+        self.indenter.depth = 0.0
+        res = self._fire().minimize()
+        self.step += res.n_iter
+        self.time += res.n_iter
+        self.log(f"flat relaxation: {res.n_iter} iterations, max force {res.fmax:.2e} "
+                 f"(converged: {res.converged})")
+        amp = self.cfg.protocol.imperfection
+        if amp > 0:
+            rng = np.random.default_rng(self.cfg.integrator.seed)
+            sheet = self.scene.lattice.is_sheet
+            self.system.pos[sheet, 2] += amp * rng.standard_normal(int(sheet.sum()))
+        self.relaxed = True
+        self.phase = "load"
+
+    def run(self, on_record=None, on_checkpoint=None, checkpoint_every: float | None = None,
+            stop_after: int | None = None) -> list[Record]:
+        """Run (or continue) the protocol.
+
+        ``on_record(sim, record)`` is called after every record, ``on_checkpoint(sim)`` at
+        most every ``checkpoint_every`` seconds of wall time (after a record).
+        ``stop_after`` stops after that many records in this call (tests).
+        """
+        t0 = _time.perf_counter()
+        last_ck = t0
+        if not self.relaxed:
+            self.relax_flat()
+        mode = self.cfg.protocol.mode
+        n_done = 0
+        dyn = self._dynamics() if mode == "dynamic" else None
+        fire = self._fire() if mode != "dynamic" else None
+        while self.index < len(self.schedule):
+            target = float(self.schedule[self.index])
+            if mode == "dynamic":
+                rec = self._advance_dynamic(dyn, target)
+            else:
+                rec = self._advance_quasistatic(fire, target)
+            self.guard(rec)
+            self.index += 1
+            self.records.append(rec)
+            if on_record is not None:
+                on_record(self, rec)
+            now = _time.perf_counter()
+            if on_checkpoint is not None and checkpoint_every is not None and \
+                    now - last_ck >= checkpoint_every:
+                on_checkpoint(self)
+                last_ck = now
+            n_done += 1
+            if stop_after is not None and n_done >= stop_after:
+                break
+        if self.index >= len(self.schedule):
+            self.phase = "done"
+        self.wall += _time.perf_counter() - t0
+        return self.records
+
+    # ------------------------------------------------------------------ quasi-static
+    def _advance_quasistatic(self, fire: FIRE, target: float) -> Record:
+        """Move the probe to ``target`` and relax, warm-started by a secant predictor.
+
+        The predictor extrapolates the last two equilibria linearly in depth (the particles
+        under the probe move down with it, so the probe never jumps into the film). If the
+        predicted state still has a particle deeper than :data:`MAX_PENETRATION` inside the
+        sphere, the move is split in halves, each relaxed (unrecorded)."""
+        n_iter = 0
+        while True:
+            d0 = self.indenter.depth
+            step = target - d0
+            pred = self._predict(step)
+            self.indenter.depth = target
+            if self._penetration(pred) <= MAX_PENETRATION * max(self.indenter.radius, 1.0) \
+                    or abs(step) < 1e-3:
+                break
+            self.indenter.depth = d0  # too far in one move: relax half-way first
+            n_iter += self._relax_to(fire, d0 + 0.5 * step, self._predict(0.5 * step))
+        n_iter += self._relax_to(fire, target, pred)
+        res = self._last_fire
+        return self.measure(res.fmax, res.converged, n_iter)
+
+    def _predict(self, step: float) -> np.ndarray:
+        prev = getattr(self, "_prev_eq", None)
+        if prev is None or prev[1] == self.indenter.depth:
+            return self.system.pos.copy()
+        rate = (self.system.pos - prev[0]) / (self.indenter.depth - prev[1])
+        return self.system.pos + rate * step
+
+    def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
+        self._prev_eq = (self.system.pos.copy(), self.indenter.depth)
+        self.system.pos[:] = pred
+        self.indenter.depth = depth
+        res = fire.minimize()
+        self._last_fire = res
+        self.step += res.n_iter
+        self.time += res.n_iter
+        return res.n_iter
+
+    def _penetration(self, pos: np.ndarray) -> float:
+        ind = self.indenter
+        d = pos - np.array([ind.cx, ind.cy, ind.cz])
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return float(max(0.0, ind.radius - r.min()))
+
+    # ------------------------------------------------------------------ dynamics
+    def _dynamics(self) -> Langevin:
+        ic = self.cfg.integrator
+        sc = self.scene
+        self.speed = sc.speed()
+        if not hasattr(self, "_dyn_start"):
+            self._dyn_start = (self.step, self.indenter.depth, 1.0)
+        return Langevin(self.forces, self.system.pos, self.system.vel,
+                        mass=self.system.mass, dt=self.dt, damping=sc.damping(),
+                        kT=ic.temperature, seed=ic.seed, step=self.step,
+                        force=self.system.force, pre_force=self._move_probe)
+
+    def _move_probe(self, step: int) -> None:
+        # constant speed from the last turning point (down while loading, up while unloading)
+        s0, d0, sign = self._dyn_start
+        self.indenter.depth = d0 + sign * self.speed * self.dt * (step - s0)
+
+    def _advance_dynamic(self, integ: Langevin, target: float) -> Record:
+        down = self.index < self.n_load
+        if not down and self._dyn_start[2] > 0:  # turn the probe around
+            self._dyn_start = (integ.step_count, self.indenter.depth, -1.0)
+        n = 0
+        while (self.indenter.depth < target) if down else (self.indenter.depth > target):
+            integ.step()
+            n += 1
+            if n % 1000 == 0:
+                self._check_finite()
+        self.step = integ.step_count
+        self.time = self.step * self.dt
+        return self.measure(self.max_force(), False, n)
+
+    # ------------------------------------------------------------------ guards
+    def _check_finite(self) -> None:
+        if not np.isfinite(self.system.force).all():
+            raise StopRun("non-finite force: the run blew up; lower the time step "
+                          "([integrator] dt / dt_safety) or the probe speed")
+
+    def guard(self, rec: Record) -> None:
+        if not (np.isfinite(rec.force) and all(np.isfinite(v) for v in rec.energies.values())
+                and np.isfinite(self.system.pos).all()):
+            raise StopRun(f"non-finite force or energy at depth {rec.depth:.4g} a: lower the "
+                          "time step ([integrator] dt_safety) or refine the lattice")
+        loading = [r.force for r in self.records if r.phase == "load"]
+        if rec.phase == "load" and loading and max(loading) > 0 and \
+                rec.force < 0.2 * max(loading):
+            raise StopRun(f"the force fell from {max(loading):.4g} to {rec.force:.4g} (reduced) "
+                          f"at depth {rec.depth:.4g} a: the film slipped off or through the "
+                          "indenter; use a wider indenter ([indenter] radius >= 2 spacings), "
+                          "smaller depth steps ([protocol] n_depths) or a slower probe")
+
+    # ------------------------------------------------------------------ restart state
+    def state(self) -> dict:
+        """Everything needed to continue bit for bit: arrays and scalars."""
+        st = {"pos": self.system.pos.copy(), "vel": self.system.vel.copy(),
+              "step": self.step, "time": self.time, "index": self.index,
+              "phase": self.phase, "relaxed": self.relaxed,
+              "depth": self.indenter.depth, "wall": self.wall}
+        if self.system.has("contact"):
+            nl = self.system.term("contact").nlist.state()
+            st.update({f"nlist_{k}": v for k, v in nl.items()})
+        if hasattr(self, "_dyn_start"):
+            st["dyn_start"] = np.array(self._dyn_start, dtype=np.float64)
+        return st
+
+    def restore(self, st: dict, records: list[Record]) -> None:
+        self.system.pos[:] = st["pos"]
+        self.system.vel[:] = st["vel"]
+        self.step = int(st["step"])
+        self.time = float(st["time"])
+        self.index = int(st["index"])
+        self.phase = str(st["phase"])
+        self.relaxed = bool(st["relaxed"])
+        self.indenter.depth = float(st["depth"])
+        self.wall = float(st.get("wall", 0.0))
+        if self.system.has("contact"):
+            self.system.term("contact").nlist.restore(
+                {k[6:]: v for k, v in st.items() if k.startswith("nlist_")})
+        if "dyn_start" in st:
+            s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
+            self._dyn_start = (int(s0), float(d0), float(sign))
+        self.records = list(records)
