@@ -1,0 +1,3 @@
+from mdfilm.cli.main import main
+
+main()
