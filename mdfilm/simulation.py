@@ -30,6 +30,14 @@ from .system import System
 #: predicted quasi-static move; beyond it the move is split in halves.
 MAX_PENETRATION = 0.2
 
+# Guards (docs/STABILITY.md): checked every GUARD_EVERY force evaluations / steps.
+GUARD_EVERY = 50
+#: Largest displacement of any particle in one step or relaxation iteration (units of a).
+MAX_STEP = 0.25
+#: Mean kinetic energy per particle (gamma a^2, above 1.5 kT) that signals a blow-up in damped
+#: dynamics: a quasi-static probe keeps it many orders of magnitude lower.
+KINETIC_JUMP = 1e-2
+
 
 @dataclass
 class Record:
@@ -54,7 +62,8 @@ class StopRun(Exception):
     """Raised by a guard to stop the run with a diagnosis."""
 
     message: str
-    state: dict = field(default_factory=dict)
+    state: dict = field(default_factory=dict)        # last good state (Simulation.state())
+    diagnostic: object = None                         # positions (N, 3) when it stopped
 
     def __str__(self) -> str:
         return self.message
@@ -140,12 +149,36 @@ class Simulation:
         energies are untouched)."""
         e = self.system.compute(pos, out)
         out[:, :2] -= out[:, :2].mean(axis=0)
+        self._n_eval = getattr(self, "_n_eval", 0) + 1
+        if self._n_eval % GUARD_EVERY == 0:
+            self._guard_motion(pos, e, out)
         return e
+
+    def _guard_motion(self, pos, energy, force) -> None:
+        """Stop on non-finite forces/energies or a particle that ran away."""
+        if not (np.isfinite(energy) and np.isfinite(force).all()):
+            raise self._stop("non-finite force or energy: the integration blew up; lower "
+                             "the time step ([integrator] dt_safety), the probe speed "
+                             "([protocol] speed) or refine the lattice ([domain] spacing)")
+        ref = getattr(self, "_guard_ref", None)
+        if ref is not None and ref.shape == pos.shape:
+            d = float(np.abs(pos - ref).max())
+            if d > GUARD_EVERY * MAX_STEP:
+                raise self._stop(f"a particle moved {d:.3g} a in {GUARD_EVERY} steps "
+                                 f"(limit {MAX_STEP} a per step): the dynamics is unstable; "
+                                 "lower the time step ([integrator] dt_safety) or the probe "
+                                 "speed ([protocol] speed)")
+        self._guard_ref = pos.copy()
+
+    def _stop(self, message: str) -> "StopRun":
+        """A StopRun carrying the last good state and the current (bad) positions."""
+        return StopRun(message, state=getattr(self, "last_good", {}) or self.state(),
+                       diagnostic=self.system.pos.copy())
 
     def _fire(self) -> FIRE:
         w = self.system.omega_max()
         p = self.cfg.protocol
-        tol = getattr(p, "archimedes_tol", 1e-4)
+        tol = p.archimedes_tol
 
         def archimedes_ok() -> bool:
             # necessary condition of equilibrium, cheap: |F - rho g V| / F (NaN when gravity
@@ -202,6 +235,7 @@ class Simulation:
             self.guard(rec)
             self.index += 1
             self.records.append(rec)
+            self.last_good = self.state()
             if on_record is not None:
                 on_record(self, rec)
             now = _time.perf_counter()
@@ -288,30 +322,51 @@ class Simulation:
         while (self.indenter.depth < target) if down else (self.indenter.depth > target):
             integ.step()
             n += 1
-            if n % 1000 == 0:
-                self._check_finite()
+            if n % GUARD_EVERY == 0:
+                self._guard_dynamics(integ)
         self.step = integ.step_count
         self.time = self.step * self.dt
         return self.measure(self.max_force(), False, n)
 
     # ------------------------------------------------------------------ guards
-    def _check_finite(self) -> None:
-        if not np.isfinite(self.system.force).all():
-            raise StopRun("non-finite force: the run blew up; lower the time step "
-                          "([integrator] dt / dt_safety) or the probe speed")
+    def _guard_dynamics(self, integ: Langevin) -> None:
+        v = self.system.vel
+        v2 = np.einsum("ij,ij->i", v, v)
+        step = float(np.sqrt(v2.max())) * self.dt
+        if not np.isfinite(step) or step > MAX_STEP:
+            raise self._stop(f"a particle moved {step:.3g} a in one step (limit {MAX_STEP} a):"
+                             " the dynamics is unstable; lower the time step ([integrator] "
+                             "dt_safety) or the probe speed ([protocol] speed)")
+        ke = 0.5 * self.system.mass * float(v2.mean())
+        if ke > KINETIC_JUMP + 1.5 * integ.kT * 10:
+            raise self._stop(f"energy jump: mean kinetic energy {ke:.3g} gamma a^2 per particle"
+                             f" (limit {KINETIC_JUMP}): the probe is too fast or the step too "
+                             "large; lower [protocol] speed or [integrator] dt_safety")
 
     def guard(self, rec: Record) -> None:
+        """Checks on each new record; on success it becomes the last good state."""
         if not (np.isfinite(rec.force) and all(np.isfinite(v) for v in rec.energies.values())
                 and np.isfinite(self.system.pos).all()):
-            raise StopRun(f"non-finite force or energy at depth {rec.depth:.4g} a: lower the "
-                          "time step ([integrator] dt_safety) or refine the lattice")
+            raise self._stop(f"non-finite force or energy at depth {rec.depth:.4g} a: lower "
+                             "the time step ([integrator] dt_safety) or refine the lattice")
         loading = [r.force for r in self.records if r.phase == "load"]
         if rec.phase == "load" and loading and max(loading) > 0 and \
                 rec.force < 0.2 * max(loading):
-            raise StopRun(f"the force fell from {max(loading):.4g} to {rec.force:.4g} (reduced) "
+            raise self._stop(f"the force fell from {max(loading):.4g} to {rec.force:.4g} (reduced) "
                           f"at depth {rec.depth:.4g} a: the film slipped off or through the "
                           "indenter; use a wider indenter ([indenter] radius >= 2 spacings), "
                           "smaller depth steps ([protocol] n_depths) or a slower probe")
+        if self.records and rec.phase == "load" and self.records[-1].phase == "load":
+            # at equilibrium dU = F d(delta): an energy rise far above the work done means the
+            # state jumped (a blow-up, or the film caught on the probe)
+            prev = self.records[-1]
+            u0, u1 = sum(prev.energies.values()), sum(rec.energies.values())
+            work = max(abs(prev.force), abs(rec.force)) * abs(rec.depth - prev.depth)
+            if u1 - u0 > 10.0 * work + 1e-6 * abs(u0) + 1e-9:
+                raise self._stop(f"energy jump at depth {rec.depth:.4g} a: the energy rose by "
+                                 f"{u1 - u0:.4g} gamma a^2 for {work:.4g} of work; lower the "
+                                 "time step ([integrator] dt_safety) or use smaller depth "
+                                 "steps ([protocol] n_depths)")
 
     # ------------------------------------------------------------------ restart state
     def state(self) -> dict:
@@ -325,6 +380,9 @@ class Simulation:
             st.update({f"nlist_{k}": v for k, v in nl.items()})
         if hasattr(self, "_dyn_start"):
             st["dyn_start"] = np.array(self._dyn_start, dtype=np.float64)
+        prev = getattr(self, "_prev_eq", None)
+        if prev is not None:  # the quasi-static predictor's previous equilibrium
+            st["prev_eq_pos"], st["prev_eq_depth"] = prev[0].copy(), float(prev[1])
         return st
 
     def restore(self, st: dict, records: list[Record]) -> None:
@@ -340,6 +398,9 @@ class Simulation:
         if self.system.has("contact"):
             self.system.term("contact").nlist.restore(
                 {k[6:]: v for k, v in st.items() if k.startswith("nlist_")})
+        if "prev_eq_pos" in st:
+            self._prev_eq = (np.array(st["prev_eq_pos"], dtype=np.float64),
+                             float(st["prev_eq_depth"]))
         if "dyn_start" in st:
             s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
             self._dyn_start = (int(s0), float(d0), float(sign))

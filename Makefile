@@ -1,0 +1,29 @@
+# Two entry points that work on a fresh clone with nothing installed: each creates the
+# virtual environment (.venv) when it is missing, installs mdfilm into it, then runs.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.mdfilm-installed
+
+.PHONY: demo test test-slow bench clean
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+demo: $(STAMP)  ## run the quickstart indentation and analyse it (runs/quickstart/)
+	$(VENV)/bin/mdfilm run examples/quickstart.toml --out runs/quickstart --overwrite
+	$(VENV)/bin/mdfilm analyze runs/quickstart
+
+test: $(STAMP)  ## the default test suite (what CI runs)
+	$(PY) -m pytest
+
+test-slow: $(STAMP)  ## the long physics runs as well
+	$(PY) -m pytest -m "slow or not slow"
+
+bench: $(STAMP)
+	$(VENV)/bin/mdfilm bench
+
+clean:
+	rm -rf $(VENV) runs
