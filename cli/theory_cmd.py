@@ -1,0 +1,193 @@
+"""``mdfilm theory CONFIG [--json]``: the theory's predictions for a config, in SI.
+
+Prints the characteristic scales, the four regime laws and the transitions (main text
+eqs. 1-11 of Ripp et al. 2020) as a table, or with ``--json`` one JSON object:
+:func:`mdfilm.theory.to_json_dict` (``capillary_length``, ``curvature_length``,
+``bendability``, ``delta_star`` [low, high], ``delta_2star``, ``delta_3star``, ``coeff_I``,
+``coeff_II_at_delta_tilde_6``, ``coeff_III``, ``plateau_IV``, ... and ``geometric_model``:
+equal-length arrays ``depth, force, volume, u_gravity, u_surface, edge_radius`` over the
+config's depth schedule) plus ``coeff_I_cutoff``, ``units`` and ``depths_note``. A number the
+theory cannot give for this film (e.g. ``delta_2star`` when R < l_c) is ``null``.
+
+Exit status 2 with ``mdfilm: error: <one line>`` for a bad config.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from types import SimpleNamespace
+
+import click
+import numpy as np
+
+UNITS = {
+    "capillary_length": "m", "curvature_length": "m", "bending_length": "m",
+    "bendability": "1", "gamma_over_Y": "1", "R_over_lc": "1", "Y": "N/m", "B": "J",
+    "delta_star": "m", "delta_2star": "m", "delta_3star": "m", "delta_3star_exact": "m",
+    "coeff_I": "N/m", "coeff_I_cutoff": "N/m", "coeff_II_at_delta_tilde_6": "N/m^2",
+    "coeff_III": "N/m", "coeff_III_paper": "N/m", "plateau_IV": "N", "airy_c3": "1",
+    "geometric_model": {"depth": "m", "force": "N", "volume": "m^3", "u_gravity": "J",
+                        "u_surface": "J", "edge_radius": "m"},
+}
+
+
+def _fail(msg: str, code: int = 2):
+    click.echo(f"mdfilm: error: {' '.join(str(msg).split())}", err=True)
+    sys.exit(code)
+
+
+def depth_schedule(cfg) -> np.ndarray:
+    """The config's recorded depths (m), as the scene schedules them.
+
+    Uses :meth:`mdfilm.scene.Scene.depth_schedule` on a stand-in that has only what it reads
+    (the config, the reduced units and the maximum depth), so no lattice is built.
+    """
+    from mdfilm.scene import Scene
+
+    u = cfg.units
+    stand_in = SimpleNamespace(config=cfg, units=u, max_depth=cfg.indenter.depth / u.length)
+    return np.asarray(Scene.depth_schedule(stand_in), float) * u.length
+
+
+def theory_record(cfg) -> dict:
+    """The JSON record for a config (SI)."""
+    from mdfilm import theory
+
+    s = cfg.scales
+    depths = depth_schedule(cfg)
+    dmax = theory.DELTA_MAX * s.curvature_length
+    kept = depths[depths <= dmax]
+    rec = theory.to_json_dict(s, kept)
+    rec["coeff_I_cutoff"] = float(theory.coeff_I_cutoff(s, cfg.domain.spacing))
+    rec["units"] = UNITS
+    note = (f"geometric model at the config's {len(depths)} scheduled depths "
+            f"({cfg.protocol.spacing_rule} spacing from {depths[0]:.4g} m to {depths[-1]:.4g} m)")
+    if len(kept) < len(depths):
+        note += (f"; {len(depths) - len(kept)} depth(s) beyond the solver's range "
+                 f"{theory.DELTA_MAX:g} l_curv = {dmax:.4g} m left out")
+    rec["depths_note"] = note
+    from mdfilm.analysis.regimes import _clean
+
+    return _clean(rec)  # NaN (e.g. delta_** when R < l_c) -> null: strict JSON
+
+
+def _fmt(x, unit="") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.4g} {unit}".rstrip()
+
+
+def theory_table(cfg, rec: dict) -> str:
+    """A readable table of the predictions (SI units named)."""
+    from mdfilm import theory
+
+    s = cfg.scales
+    f, q, ind = cfg.film, cfg.liquid, cfg.indenter
+    rows: list[tuple[str, str, str]] = []
+
+    def sec(title):
+        rows.append(("", "", ""))
+        rows.append((title, "", ""))
+
+    def row(name, value, note=""):
+        rows.append(("  " + name, value, note))
+
+    sec("film and bath")
+    row("film radius R", _fmt(f.radius, "m"))
+    row("thickness t", _fmt(f.thickness, "m"))
+    row("Young's modulus E", _fmt(f.youngs_modulus, "Pa"))
+    row("stretching modulus Y = E t", _fmt(s.Y, "N/m"))
+    row("bending modulus B", _fmt(s.B, "J"), f"nu = {f.poisson_ratio:.4g}")
+    row("surface tension gamma", _fmt(q.surface_tension, "N/m"))
+    row("rho g", _fmt(s.rho_g, "N/m^3"), f"rho = {q.density:.4g} kg/m^3, g = {q.gravity:.4g} m/s^2")
+    row("indenter radius", _fmt(ind.radius, "m"), f"max depth {ind.depth:.4g} m")
+    sec("scales")
+    row("capillary length l_c", _fmt(s.capillary_length, "m"), "sqrt(gamma / rho g)")
+    row("curvature length l_curv", _fmt(s.curvature_length, "m"), "l_c^(2/3) R^(1/3)")
+    row("bending length l_b", _fmt(s.bending_length, "m"), "sqrt(B / gamma)")
+    row("bendability eps", _fmt(s.bendability), "B rho g / gamma^2 (theory needs << 1)")
+    row("gamma / Y", _fmt(s.gamma_over_Y), "(theory needs << 1)")
+    row("R / l_c", _fmt(s.R_over_lc), "(theory needs >> 1)")
+    sec("force regimes")
+    row("I    F/delta", _fmt(s.coeff_I, "N/m"), "4 pi gamma / ln(1/eps)")
+    row("I    F/delta, lattice cut-off", _fmt(rec["coeff_I_cutoff"], "N/m"),
+        "4 pi gamma / (2 ln(l_c / max(l_b, a, R_i)))")
+    row("II   F/delta^2 at delta~ = 6", _fmt(rec["coeff_II_at_delta_tilde_6"], "N/m^2"),
+        "2.26 sqrt(Y rho g / ln delta~)")
+    row("III  F/delta", _fmt(s.coeff_III, "N/m"), "4.58 (gamma R)^(2/3) (rho g)^(1/3)")
+    row("IV   plateau F", _fmt(s.plateau_IV, "N"), "2 pi R gamma")
+    sec("transitions")
+    row("delta_*   (I -> II)", f"{s.delta_star[0]:.4g} .. {s.delta_star[1]:.4g} m",
+        "(1.25 .. 1.6) gamma / sqrt(Y rho g)")
+    row("delta_**  (II -> III)", _fmt(s.delta_2star, "m"),
+        "2.63 R^(2/3) l_c^(1/3) sqrt((gamma/Y) ln(R/l_c))")
+    row("delta_*** (III -> IV)", _fmt(s.delta_3star, "m"), "1.37 l_curv")
+    gm = rec["geometric_model"]
+    d = np.asarray(gm["depth"], float)
+    if len(d):
+        dmin, dmax = float(d.min()), float(d.max())
+        sec("this config's depth range")
+        row("depths", f"{dmin:.4g} .. {dmax:.4g} m", rec["depths_note"].split(" (")[0])
+        row("delta~ = (delta/l_c) sqrt(Y/gamma)",
+            f"{theory.delta_tilde(dmin, s):.3g} .. {theory.delta_tilde(dmax, s):.3g}")
+        row("delta / l_curv", f"{dmin / s.curvature_length:.3g} .. "
+            f"{dmax / s.curvature_length:.3g}")
+        spans = []
+        d2 = s.delta_2star if math.isfinite(s.delta_2star) else None  # NaN when R < l_c
+        bounds = [(None, s.delta_star[0], "I"), (s.delta_star[1], d2, "II"),
+                  (d2, s.delta_3star, "III"), (s.delta_3star, None, "IV")]
+        for lo, hi, name in bounds:
+            if (lo is None or dmax > lo) and (hi is None or dmin < hi):
+                spans.append(name)
+        row("regimes reached", ", ".join(spans) or "none")
+        sec("geometric model (SI)")
+        rows.append(("  depth (m)", "force (N)", "volume (m^3)   U_gravity (J)   U_surface (J)"))
+        pick = np.unique(np.linspace(0, len(d) - 1, min(8, len(d))).round().astype(int))
+        for k in pick:
+            rows.append((f"  {d[k]:.4g}", f"{gm['force'][k]:.4g}",
+                         f"{gm['volume'][k]:<14.4g} {gm['u_gravity'][k]:<15.4g} "
+                         f"{gm['u_surface'][k]:.4g}"))
+    w0 = max(len(r[0]) for r in rows)
+    w1 = max(len(r[1]) for r in rows)
+    head = f"mdfilm theory: {cfg.source or 'config'} (Ripp et al. 2020; SI units)"
+    lines = [head]
+    for a, b, c in rows:
+        if not a and not b:
+            lines.append("")
+        elif not b and not c:
+            lines.append(a)
+        else:
+            lines.append(f"{a:<{w0}}  {b:<{w1}}  {c}".rstrip())
+    for w in cfg.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+@click.command("theory")
+@click.argument("config", metavar="CONFIG")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON object (SI) instead of the table.")
+def theory(config, as_json):
+    """Print the theory's predictions for CONFIG (scales, regimes I-IV, transitions,
+    geometric model over the config's depths), in SI units."""
+    from mdfilm.config import ConfigError, load_config
+
+    try:
+        cfg = load_config(config)
+    except ConfigError as e:
+        _fail(str(e))
+    try:
+        rec = theory_record(cfg)
+    except (ValueError, RuntimeError) as e:
+        _fail(f"theory: {e}", 1)
+    if as_json:
+        click.echo(json.dumps(rec, allow_nan=False, default=_json_default))
+    else:
+        click.echo(theory_table(cfg, rec))
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
