@@ -34,6 +34,8 @@ from .units import ReducedUnits
 TILT_SLOPE = 0.1
 CONTACT_DEPTH = 1.0  # in units of l_curv
 AIRY_SLOPE = 0.7290111  # -Ai'(0)/Ai(0)
+#: Smallest contact radius of the indenter, in units of a (see Scene.from_config)
+MIN_INDENTER_RADIUS = 2.0
 #: Penetration of the indenter at the plateau force, as a fraction of a, for the auto stiffness
 INDENTER_PENETRATION = 0.05
 
@@ -69,6 +71,7 @@ class Scene:
     bending_modulus: float = 0.0
     weight_density: float = 0.0
     indenter_radius: float = 0.0
+    requested_indenter_radius: float = 0.0
     max_depth: float = 0.0
     indenter_stiffness: float = 0.0
     max_force: float = 0.0
@@ -90,7 +93,14 @@ class Scene:
         s.youngs_2d = Y / gamma
         s.bending_modulus = B / (gamma * a * a)
         s.weight_density = rho_g * a * a / gamma
-        s.indenter_radius = ind.radius / a
+        # A sphere narrower than the lattice pokes the film through a single vertex, and a
+        # point load on one vertex is unstable: the film slides sideways off it or the sphere
+        # slips between particles (seen at depths of 3a with a contact radius of a, 7a with
+        # ~a). The lattice resolves nothing below a anyway (it cuts regime I's logarithm at
+        # the larger of a and the indenter radius). So the contact sphere is never narrower
+        # than MIN_INDENTER_RADIUS; its lowest point still sets the depth.
+        s.requested_indenter_radius = ind.radius / a
+        s.indenter_radius = max(ind.radius / a, MIN_INDENTER_RADIUS)
         s.max_depth = ind.depth / a
         plateau = 2.0 * np.pi * film.radius * gamma / units.force  # 2 pi R gamma, reduced
         s.max_force = 1.5 * plateau
@@ -135,7 +145,13 @@ class Scene:
                 f"{CONTACT_DEPTH}: self-contact {'possible' if ratio >= CONTACT_DEPTH else 'cannot happen'}")
         else:
             d["contact"] = Decision(phy.contact == "on", f"[physics] contact = {phy.contact!r}")
-        d["indenter"] = Decision(True, "the probe")
+        if self.requested_indenter_radius < MIN_INDENTER_RADIUS:
+            d["indenter"] = Decision(True, (
+                f"the probe; radius {self.requested_indenter_radius:.3g} a is narrower than "
+                f"the lattice: its contact sphere is raised to {MIN_INDENTER_RADIUS:g} a (a "
+                "smaller sphere slips through the mesh)"))
+        else:
+            d["indenter"] = Decision(True, "the probe")
         return d
 
     # ------------------------------------------------------------------ queries

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .integrate import FIRE, Langevin
+from .relax import PreconditionedFIRE
 from .scene import Scene
 from .system import System
 
@@ -90,7 +91,21 @@ class Simulation:
         g = scene.gravity_term
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
+        self.warnings: list[str] = []
         self.dt, self.dt_limit = scene.time_step(self.system)
+        ic = self.cfg.integrator
+        if ic.dt != "auto" and self.dt >= self.dt_limit:
+            from .config import ConfigError
+
+            if not ic.allow_unstable_dt:
+                raise ConfigError(
+                    "integrator.dt", ic.dt,
+                    f"a time step below the stability limit 2/omega_max = {self.dt_limit:.4g} "
+                    f"tau of this scene (omega_max = {self.system.omega_max():.4g}, all active "
+                    "terms)", hint="use dt = \"auto\" or set allow_unstable_dt = true to "
+                    "run it anyway")
+            self.log(f"warning: integrator.dt = {self.dt:.4g} tau is above the stability limit "
+                     f"{self.dt_limit:.4g} tau (allow_unstable_dt = true)")
         self.step = 0          # integration steps or relaxation iterations so far
         self.time = 0.0
         self.index = 0         # next entry of the schedule
@@ -189,6 +204,10 @@ class Simulation:
             r = self.archimedes(F, self.volume())
             return not (r > tol)
 
+        if p.preconditioner == "block_jacobi":
+            return PreconditionedFIRE(self.forces, self.system, self.system.pos,
+                                      ftol=p.relax_ftol, max_iter=p.relax_max_iter,
+                                      extra_stop=archimedes_ok)
         return FIRE(self.forces, self.system.pos, mass=self.system.mass,
                     dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
                     max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
@@ -222,6 +241,8 @@ class Simulation:
         last_ck = t0
         if not self.relaxed:
             self.relax_flat()
+        if not getattr(self, "last_good", None):
+            self.last_good = self.state()  # the relaxed start, until the first record
         mode = self.cfg.protocol.mode
         n_done = 0
         dyn = self._dynamics() if mode == "dynamic" else None
@@ -236,6 +257,7 @@ class Simulation:
             self.index += 1
             self.records.append(rec)
             self.last_good = self.state()
+            self._check_quasistatic(rec)
             if on_record is not None:
                 on_record(self, rec)
             now = _time.perf_counter()
@@ -278,8 +300,11 @@ class Simulation:
         prev = getattr(self, "_prev_eq", None)
         if prev is None or prev[1] == self.indenter.depth:
             return self.system.pos.copy()
-        rate = (self.system.pos - prev[0]) / (self.indenter.depth - prev[1])
-        return self.system.pos + rate * step
+        last = self.indenter.depth - prev[1]
+        rate = (self.system.pos - prev[0]) / last
+        # extrapolate no further than the last step: the response is nonlinear (a tent,
+        # wrinkles), and a long linear extrapolation lands far from the new equilibrium
+        return self.system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
 
     def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
         self._prev_eq = (self.system.pos.copy(), self.indenter.depth)
@@ -329,6 +354,21 @@ class Simulation:
         return self.measure(self.max_force(), False, n)
 
     # ------------------------------------------------------------------ guards
+    #: Archimedes residual above which a dynamic run is flagged as not quasi-static
+    QUASISTATIC_TOL = 1e-2
+
+    def _check_quasistatic(self, rec: Record) -> None:
+        """Warn (once) when the force is not the equilibrium one: at equilibrium F = rho g V
+        exactly, so |F - rho g V|/F measures how far the probe is ahead of the film."""
+        if np.isfinite(rec.archimedes) and rec.archimedes > self.QUASISTATIC_TOL and \
+                rec.force > 0 and not any("not quasi-static" in w for w in self.warnings):
+            msg = (f"warning: not quasi-static: |F - rho g V|/F = {rec.archimedes:.3g} at depth "
+                   f"{rec.depth * self.scene.units.length:.4g} m (above "
+                   f"{self.QUASISTATIC_TOL:g}); the force is not the equilibrium one: lower "
+                   "[protocol] speed or use mode = \"quasistatic\"")
+            self.warnings.append(msg)
+            self.log(msg)
+
     def _guard_dynamics(self, integ: Langevin) -> None:
         v = self.system.vel
         v2 = np.einsum("ij,ij->i", v, v)
@@ -383,6 +423,9 @@ class Simulation:
         prev = getattr(self, "_prev_eq", None)
         if prev is not None:  # the quasi-static predictor's previous equilibrium
             st["prev_eq_pos"], st["prev_eq_depth"] = prev[0].copy(), float(prev[1])
+        # the indenter's last reaction: the block-Jacobi preconditioner reads it when the next
+        # relaxation starts (mdfilm.precondition), so a restart needs it to continue bit for bit
+        st["indenter_reaction"] = np.array(self.indenter.reaction, dtype=np.float64)
         return st
 
     def restore(self, st: dict, records: list[Record]) -> None:
@@ -401,6 +444,8 @@ class Simulation:
         if "prev_eq_pos" in st:
             self._prev_eq = (np.array(st["prev_eq_pos"], dtype=np.float64),
                              float(st["prev_eq_depth"]))
+        if "indenter_reaction" in st:
+            self.indenter.reaction = np.array(st["indenter_reaction"], dtype=np.float64)
         if "dyn_start" in st:
             s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
             self._dyn_start = (int(s0), float(d0), float(sign))

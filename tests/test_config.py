@@ -550,7 +550,7 @@ def test_docs_mention_every_key():
             assert f"`{k}`" in text, f"{t}.{k} undocumented"
 
 
-EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
+EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if not p.name.startswith("sweep"))
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])

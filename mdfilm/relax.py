@@ -1,0 +1,141 @@
+"""Preconditioned FIRE for quasi-static relaxation.
+
+FIRE 2.0 (see :mod:`mdfilm.integrate`) in which the velocity is driven by the preconditioned
+force ``d = P^-1 F`` (block-Jacobi masses, :mod:`mdfilm.precondition`) instead of ``F``: the
+same algorithm with per-particle 3x3 masses. The relaxed state is the same (only the path
+changes); convergence is still judged on the true largest force. The preconditioned
+dynamics has ``omega_max ~ sqrt(2)`` whatever the film's stiffness, so its time steps are of
+order one.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from .integrate import FireResult, _axpy
+from .precondition import block_jacobi
+
+
+@nb.njit(parallel=True, cache=True)
+def _stats(vel, f, pinv):
+    """P = F.v, |d|^2 with d = P^-1 F, max_i |F_i|^2."""
+    n = vel.shape[0]
+    p = 0.0
+    d2 = 0.0
+    fmax2 = 0.0
+    for i in prange(n):
+        fx, fy, fz = f[i, 0], f[i, 1], f[i, 2]
+        dx = pinv[i, 0] * fx + pinv[i, 3] * fy + pinv[i, 4] * fz
+        dy = pinv[i, 3] * fx + pinv[i, 1] * fy + pinv[i, 5] * fz
+        dz = pinv[i, 4] * fx + pinv[i, 5] * fy + pinv[i, 2] * fz
+        p += fx * vel[i, 0] + fy * vel[i, 1] + fz * vel[i, 2]
+        d2 += dx * dx + dy * dy + dz * dz
+        fmax2 = max(fmax2, fx * fx + fy * fy + fz * fz)
+    return p, d2, fmax2
+
+
+@nb.njit(parallel=True, cache=True)
+def _md(pos, vel, f, pinv, dt, alpha, dnorm):
+    n = pos.shape[0]
+    v2 = 0.0
+    for i in prange(n):
+        fx, fy, fz = f[i, 0], f[i, 1], f[i, 2]
+        vel[i, 0] += dt * (pinv[i, 0] * fx + pinv[i, 3] * fy + pinv[i, 4] * fz)
+        vel[i, 1] += dt * (pinv[i, 3] * fx + pinv[i, 1] * fy + pinv[i, 5] * fz)
+        vel[i, 2] += dt * (pinv[i, 4] * fx + pinv[i, 5] * fy + pinv[i, 2] * fz)
+        v2 += vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
+    mix = alpha * np.sqrt(v2) / dnorm if dnorm > 0.0 else 0.0
+    for i in prange(n):
+        fx, fy, fz = f[i, 0], f[i, 1], f[i, 2]
+        dx = pinv[i, 0] * fx + pinv[i, 3] * fy + pinv[i, 4] * fz
+        dy = pinv[i, 3] * fx + pinv[i, 1] * fy + pinv[i, 5] * fz
+        dz = pinv[i, 4] * fx + pinv[i, 5] * fy + pinv[i, 2] * fz
+        vel[i, 0] = (1.0 - alpha) * vel[i, 0] + mix * dx
+        vel[i, 1] = (1.0 - alpha) * vel[i, 1] + mix * dy
+        vel[i, 2] = (1.0 - alpha) * vel[i, 2] + mix * dz
+        pos[i, 0] += dt * vel[i, 0]
+        pos[i, 1] += dt * vel[i, 1]
+        pos[i, 2] += dt * vel[i, 2]
+
+
+class PreconditionedFIRE:
+    """FIRE 2.0 with block-Jacobi masses, rebuilt at every :meth:`minimize` call (and every
+    ``rebuild_every`` iterations, as the geometry changes).
+
+    Parameters
+    ----------
+    force_fn : callable
+        ``force_fn(pos, out) -> energy``.
+    system : System
+        Supplies the terms for the preconditioner.
+    pos : (N, 3) float64
+        Relaxed in place (normally ``system.pos``).
+    ftol : float
+        Converged when the largest per-particle (true) force is below this.
+    """
+
+    def __init__(self, force_fn, system, pos, ftol=1e-6, max_iter=100000, dt=0.1,
+                 dt_max=0.7, dt_min=1e-4, n_delay=20, f_inc=1.1, f_dec=0.5, alpha0=0.25,
+                 f_alpha=0.99, n_neg_max=5000, rebuild_every=100, extra_stop=None):
+        self.force_fn = force_fn
+        self.system = system
+        self.pos = pos
+        self.vel = np.zeros_like(pos)
+        self.f = np.zeros_like(pos)
+        self.ftol = float(ftol)
+        self.max_iter = int(max_iter)
+        self.dt0, self.dt_max, self.dt_min = float(dt), float(dt_max), float(dt_min)
+        self.n_delay, self.f_inc, self.f_dec = int(n_delay), float(f_inc), float(f_dec)
+        self.alpha0, self.f_alpha = float(alpha0), float(f_alpha)
+        self.n_neg_max = int(n_neg_max)
+        self.rebuild_every = int(rebuild_every)
+        self.extra_stop = extra_stop
+        self.total_iter = 0
+
+    def _n_builds(self) -> int:
+        return sum(t.nlist.n_builds for t in self.system.terms if hasattr(t, "nlist"))
+
+    def minimize(self, max_iter: int | None = None) -> FireResult:
+        max_iter = self.max_iter if max_iter is None else int(max_iter)
+        pos, vel, f = self.pos, self.vel, self.f
+        vel[:] = 0.0
+        dt, alpha = self.dt0, self.alpha0
+        n_pos = n_neg = 0
+        pinv = block_jacobi(self.system, pos)
+        n_builds = self._n_builds()
+        energy = self.force_fn(pos, f)
+        p, d2, fmax2 = _stats(vel, f, pinv)
+        it = 0
+        while it < max_iter:
+            if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
+                self.total_iter += it
+                return FireResult(True, it, float(np.sqrt(fmax2)), energy)
+            if p > 0.0:
+                n_pos += 1
+                n_neg = 0
+                if n_pos > self.n_delay:
+                    dt = min(dt * self.f_inc, self.dt_max)
+                    alpha *= self.f_alpha
+            else:
+                n_pos = 0
+                n_neg += 1
+                if n_neg > self.n_neg_max:
+                    break
+                if it >= self.n_delay:
+                    dt = max(dt * self.f_dec, self.dt_min)
+                    alpha = self.alpha0
+                _axpy(pos, vel, -0.5 * dt)
+                vel[:] = 0.0
+            _md(pos, vel, f, pinv, dt, alpha, np.sqrt(d2))
+            energy = self.force_fn(pos, f)
+            it += 1
+            nb = self._n_builds()
+            if it % self.rebuild_every == 0 or nb != n_builds:
+                # geometry changed, or new contact pairs appeared: a pair meeting a particle
+                # whose mass does not know its stiffness would be integrated unstably
+                pinv = block_jacobi(self.system, pos)
+                n_builds = nb
+            p, d2, fmax2 = _stats(vel, f, pinv)
+        self.total_iter += it
+        return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)

@@ -1,0 +1,141 @@
+"""Hard cases stay numerically stable (issue 7): each scene runs to completion with finite
+energies, no particle escaping, and a force in the physics band where theory holds — or stops
+with a clear diagnosis. Guards are tested by runs built to trip them."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mdfilm import theory
+from mdfilm.config import ConfigError
+from mdfilm.scene import Scene
+from mdfilm.simulation import Simulation, StopRun
+
+from hard_scenes import tiny
+
+
+def run(cfg, on_record=None):
+    sim = Simulation(Scene.from_config(cfg))
+    sim.run(on_record=on_record)
+    return sim
+
+
+def assert_sane(sim, rising=True):
+    recs = sim.records
+    assert len(recs) == len(sim.schedule)
+    F = np.array([r.force for r in recs])
+    assert np.isfinite(F).all()
+    assert all(np.isfinite(list(r.energies.values())).all() for r in recs)
+    assert np.isfinite(sim.system.pos).all()
+    # no particle escapes: everything stays within the box height the depth allows
+    z = sim.system.pos[:, 2]
+    assert z.min() > -sim.scene.max_depth - 2 * sim.indenter.radius - 1.0
+    assert z.max() < sim.scene.max_depth + 1.0
+    if rising:
+        assert (np.diff(F) > 0).all(), F
+    return F
+
+
+@pytest.mark.slow  # ~1-2 min: unit-mass FIRE needs sqrt(Y/gamma)-many iterations
+def test_stiff_film_gamma_over_Y_1e5():
+    cfg = tiny(gamma_over_Y=1e-5, depth_over_lcurv=0.6)
+    sim = run(cfg)
+    F = assert_sane(sim)
+    assert all(r.archimedes <= 1e-4 for r in sim.records)
+    # Regime III holds from delta_** (0.02 l_c here) to delta_*** (1.37 l_curv): the last point
+    # (0.6 l_curv) must sit in a band around 4.58 (gamma R)^(2/3) (rho g)^(1/3) delta. The band
+    # is wide (0.6 - 1.3) because the lattice is very coarse (l_c/a = 2.5, R/l_c = 4: the edge
+    # and the curvature length span only 10 and 6 spacings) and 0.6 l_curv is already bending
+    # towards the plateau (the geometric model gives 0.90 of the linear law there).
+    s = cfg.scales
+    u = sim.scene.units
+    d_last = sim.records[-1].depth * u.length
+    ratio = F[-1] * u.force / theory.force_III(d_last, s)
+    assert 0.6 < ratio < 1.3, ratio
+
+
+def test_vanishing_bending_eps_1e8_and_zero():
+    for cfg in (tiny(eps=1e-8), tiny(eps=1e-8, physics={"bending": "off"})):
+        sim = run(cfg)
+        assert_sane(sim)
+        assert sim.system.has("bending") == (cfg.physics.bending != "off")
+
+
+@pytest.mark.parametrize("indenter_over_a", [0.3, 2.0 * 2.5 * 1.5])  # 0.3 a and 1.5 l_c
+def test_indenter_smaller_than_spacing_and_wider_than_lc(indenter_over_a):
+    cfg = tiny(indenter_over_a=indenter_over_a, depth_over_lcurv=0.8)
+    sim = run(cfg)
+    assert_sane(sim)
+    if indenter_over_a < 1:
+        assert any("narrower" in w or "slips" in w for w in cfg.warnings), cfg.warnings
+
+
+@pytest.mark.parametrize("lc_over_a,R_over_lc", [(2.0, 5.0), (8.0, 1.6)])
+def test_coarsest_and_fine_lattices(lc_over_a, R_over_lc):
+    # l_c/a = 2 is the coarsest the config accepts; l_c/a = 8 is fine for this film size
+    cfg = tiny(lc_over_a=lc_over_a, R_over_lc=R_over_lc, margin_lc=2.0, depth_over_lcurv=0.5)
+    sim = run(cfg)
+    assert_sane(sim)
+
+
+@pytest.mark.slow  # ~1e5 damped-dynamics steps
+def test_fast_probe_warns_not_quasistatic():
+    # 10x the automatic speed: it must not blow up, and the Archimedes residual must say the
+    # force is not the equilibrium one
+    cfg = tiny(depth_over_lcurv=0.3, protocol={"mode": "dynamic"})
+    v_auto = Scene.from_config(cfg).speed()
+    cfg = tiny(depth_over_lcurv=0.3, protocol={"mode": "dynamic", "speed": 10 * v_auto})
+    sim = run(cfg)
+    assert_sane(sim, rising=False)
+    assert any("not quasi-static" in w for w in sim.warnings), sim.warnings
+
+
+def test_time_step_above_the_limit_is_refused_before_running():
+    cfg = tiny()
+    sim = Simulation(Scene.from_config(cfg))
+    bad = tiny(integrator={"dt": 1.01 * sim.dt_limit})
+    with pytest.raises(ConfigError) as e:
+        Simulation(Scene.from_config(bad))
+    assert "integrator.dt" in str(e.value) and "stability limit" in str(e.value)
+    assert f"{sim.dt_limit:.4g}" in str(e.value)
+
+
+def test_broken_run_stops_with_diagnosis_and_keeps_last_good_state():
+    # dynamic run at 3x the stability limit, forced through with the override flag
+    cfg = tiny(protocol={"mode": "dynamic"})
+    limit = Simulation(Scene.from_config(cfg)).dt_limit
+    bad = tiny(protocol={"mode": "dynamic"},
+               integrator={"dt": 3 * limit, "allow_unstable_dt": True})
+    sim = Simulation(Scene.from_config(bad))
+    with pytest.raises(StopRun) as e:
+        sim.run()
+    msg = str(e.value)
+    assert "time step" in msg and "dt_safety" in msg, msg
+    st = e.value.state
+    assert np.isfinite(st["pos"]).all()
+    assert e.value.diagnostic is not None
+
+
+@pytest.mark.slow
+def test_huge_slopes_fold_without_interpenetration():
+    cfg = tiny(lc_over_a=3.0, R_over_lc=3.5, depth_over_lcurv=3.0, gamma_over_Y=1e-4,
+               physics={"gravity": "tilted", "contact": "on"}, protocol={"n_depths": 14})
+    closest = []
+
+    def on_record(sim, rec):
+        nl = sim.system.term("contact").nlist
+        nl.build(sim.system.pos)
+        p = nl.pairs
+        d = sim.system.pos[p[:, 1]] - sim.system.pos[p[:, 0]]
+        d[:, :2] -= sim.system.box * np.round(d[:, :2] / sim.system.box)
+        closest.append(np.sqrt((d**2).sum(1)).min() if len(p) else np.inf)
+
+    sim = run(cfg, on_record)
+    F = assert_sane(sim, rising=False)
+    rc = cfg.physics.contact_cutoff
+    assert min(closest) >= 0.5 * rc, min(closest)
+    # softening branch: stiffness F/delta falls over the last third, and no jump > 30 %
+    d = np.array([r.depth for r in sim.records])
+    k = F / d
+    assert k[-1] < k[len(k) // 2]
+    assert (np.abs(np.diff(F)) < 0.3 * F[1:]).all()
