@@ -1,0 +1,133 @@
+"""``mdfilm run CONFIG``: run one indentation (a thin layer over :func:`mdfilm.run.run`)."""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import traceback
+from pathlib import Path
+
+import click
+
+#: Exit statuses (cli/main.py): 0 success, 2 bad config or arguments, 1 failure during the run.
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _one_line(s) -> str:
+    return " ".join(str(s).split())
+
+
+class OneLineError(click.ClickException):
+    """An error shown as a single line ``mdfilm: error: <message>`` on stderr."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
+        super().__init__(_one_line(message))
+        self.exit_code = exit_code
+
+    def show(self, file=None) -> None:
+        click.echo(f"mdfilm: error: {self.message}", err=True)
+
+
+class _OneLineUsage(click.Command):
+    """Argument errors (a bad ``--threads``, a missing CONFIG, ...) on one line, exit 2."""
+
+    def parse_args(self, ctx, args):
+        try:
+            return super().parse_args(ctx, args)
+        except click.UsageError as e:
+            raise OneLineError(f"{e.format_message()} (see 'mdfilm run --help')") from None
+
+
+HELP = """Run the indentation described by CONFIG (a TOML file, SI units) and write its run
+directory.
+
+\b
+The run directory (--out; default: <config dir>/<config stem>_run/) holds
+  trajectory.h5   H5MD 1.1 trajectory (positions in m), observables, topology, parameters
+  force.csv       step,time,depth,force,e_<term>...,volume,edge_radius,archimedes,fmax,
+                  converged,n_iter,phase in SI (m, N, J, m^3); time is reduced time
+                  (dynamic mode) or the cumulative relaxation count (quasi-static mode)
+  run.log         versions, threads, scales, box, active terms and why, time step, errors
+  checkpoint.h5   the last checkpoint (every [output] checkpoint_every seconds)
+
+\b
+Until the run finishes the results are *.partial files; a killed or failed run keeps them and
+its last checkpoint: continue it with --resume (same config), bit for bit.
+
+\b
+Exit status: 0 success (or nothing left to resume), 2 bad config or arguments (one line on
+stderr naming the key or option; nothing is written), 1 failure during the run (one line on
+stderr; traceback in run.log, last good state in checkpoint.h5, failing state in diagnostic.h5).
+"""
+
+
+@click.command("run", cls=_OneLineUsage, help=HELP, short_help="Run one indentation.")
+@click.argument("config", metavar="CONFIG")
+@click.option("--out", "-o", "out", default=None, metavar="DIR",
+              help="Run directory [default: <config dir>/<config stem>_run].")
+@click.option("--overwrite", is_flag=True,
+              help="Replace the run files of an existing run directory (other files stay).")
+@click.option("--resume", is_flag=True,
+              help="Continue the run in DIR from its checkpoint (the config must not change).")
+@click.option("--quiet", "-q", is_flag=True,
+              help="No header and no progress on the console (run.log is still written; "
+                   "warnings and errors are still shown).")
+@click.option("--threads", "-t", type=click.IntRange(min=0), default=None, metavar="N",
+              help="numba threads (0 = all cores) [default: [run] threads, or the "
+                   "checkpoint's count with --resume].")
+def run(config, out, overwrite, resume, quiet, threads):
+    # SIGTERM (a batch scheduler's "stop now") is handled like Ctrl-C: the run writes its
+    # last good state to checkpoint.h5 before exiting, so --resume can continue it
+    got = []
+
+    def _terminate(signum, frame):
+        got.append(signum)
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except (ValueError, OSError):  # not the main thread (e.g. some test runners)
+        previous = None
+    try:
+        _run(config, out, overwrite, resume, quiet, threads)
+    except KeyboardInterrupt:
+        # (click would print "Aborted!"): one line, and the conventional 128 + signal status
+        what = "terminated (SIGTERM)" if got else "interrupted"
+        raise OneLineError(f"{what}; the last good state is in the run directory's "
+                           "checkpoint.h5: continue with --resume",
+                           128 + (got[0] if got else signal.SIGINT)) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(config, out, overwrite, resume, quiet, threads):
+    from mdfilm.config import ConfigError
+    from mdfilm import run as api
+
+    log = None
+    if quiet:
+        def log(line: str) -> None:
+            if line.startswith("warning:"):
+                click.echo(line, err=True)
+    try:
+        res = api.run(config, out=Path(out) if out is not None else None,
+                      overwrite=overwrite, resume=resume, quiet=quiet,
+                      progress=False if quiet else None, log=log, threads=threads)
+    except (ConfigError, api.RunSetupError) as e:
+        raise OneLineError(str(e), EXIT_USAGE) from None
+    except api.RunFailed as e:
+        raise OneLineError(str(e), EXIT_FAILED) from None
+    except (KeyboardInterrupt, click.exceptions.Exit, click.ClickException):
+        raise
+    except Exception as e:  # an unexpected failure outside the run loop (e.g. memory)
+        if os.environ.get("MDFILM_DEBUG"):
+            traceback.print_exc()
+        raise OneLineError(f"{type(e).__name__}: {e} (set MDFILM_DEBUG=1 for the traceback)",
+                           EXIT_FAILED) from None
+    if res.already_finished:
+        click.echo(f"mdfilm: {res.out_dir}: the run has already finished; nothing to resume")
+        sys.exit(EXIT_OK)
+    if not quiet:
+        click.echo(f"mdfilm: wrote {res.out_dir} ({res.n_records} records; "
+                   f"force.csv, trajectory.h5, run.log, checkpoint.h5)")
