@@ -139,3 +139,29 @@ def test_huge_slopes_fold_without_interpenetration():
     k = F / d
     assert k[-1] < k[len(k) // 2]
     assert (np.abs(np.diff(F)) < 0.3 * F[1:]).all()
+
+
+def test_broken_run_through_the_cli_exits_1_and_keeps_the_last_good_state(tmp_path):
+    # the same broken run end to end: `mdfilm run` exits 1 with one line saying what to
+    # change, and the run directory keeps a checkpoint (last good state) and a diagnostic
+    import subprocess
+    import sys
+
+    from mdfilm.config import parse_config
+
+    from run_configs import tiny_config, to_toml
+
+    d = tiny_config(protocol={"mode": "dynamic"})
+    limit = Simulation(Scene.from_config(parse_config(d))).dt_limit
+    d = tiny_config(protocol={"mode": "dynamic"},
+                    integrator={"dt": 3 * limit, "allow_unstable_dt": True})
+    path = tmp_path / "broken.toml"
+    path.write_text(to_toml(d))
+    out = tmp_path / "out"
+    res = subprocess.run([sys.executable, "-m", "mdfilm", "run", str(path), "--out", str(out),
+                          "--quiet"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 1, res.stderr
+    err = [l for l in res.stderr.splitlines() if l.strip() and not l.startswith("warning")]
+    assert len(err) == 1 and "dt_safety" in err[0], res.stderr
+    assert (out / "checkpoint.h5").exists()
+    assert any(p.name.startswith("diagnostic") for p in out.iterdir())
