@@ -116,10 +116,11 @@ def test_broken_run_stops_with_diagnosis_and_keeps_last_good_state():
     assert e.value.diagnostic is not None
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # ~3 min
 def test_huge_slopes_fold_without_interpenetration():
     cfg = tiny(lc_over_a=3.0, R_over_lc=3.5, depth_over_lcurv=3.0, gamma_over_Y=1e-4,
-               physics={"gravity": "tilted", "contact": "on"}, protocol={"n_depths": 14})
+               indenter_over_a=3.0, physics={"gravity": "tilted", "contact": "on"},
+               protocol={"n_depths": 24})
     closest = []
 
     def on_record(sim, rec):
@@ -134,11 +135,14 @@ def test_huge_slopes_fold_without_interpenetration():
     F = assert_sane(sim, rising=False)
     rc = cfg.physics.contact_cutoff
     assert min(closest) >= 0.5 * rc, min(closest)
-    # softening branch: stiffness F/delta falls over the last third, and no jump > 30 %
+    # no jumps: between consecutive (log-spaced) depths the local exponent d ln F / d ln delta
+    # stays within what the regimes allow (0 on the plateau ... 2 in regime II, with margin),
+    # and the force keeps rising (at R/l_c = 3.5 the lattice liquid's shear keeps it growing
+    # past 2 pi R gamma instead of softening to the plateau: that needs R >> l_c, issue 5)
     d = np.array([r.depth for r in sim.records])
-    k = F / d
-    assert k[-1] < k[len(k) // 2]
-    assert (np.abs(np.diff(F)) < 0.3 * F[1:]).all()
+    slope = np.diff(np.log(F)) / np.diff(np.log(d))
+    assert (slope > -0.5).all() and (slope < 2.5).all(), slope
+    assert (np.diff(F) > 0).all()
 
 
 def test_broken_run_through_the_cli_exits_1_and_keeps_the_last_good_state(tmp_path):
