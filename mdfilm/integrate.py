@@ -11,11 +11,21 @@ configurational sampling is second-order accurate and the noise enters through a
 step, so a stiff film at a finite temperature is not heated by the discretisation. With
 ``damping = 0`` it is exactly velocity Verlet (NVE). With ``kT = 0`` it is damped dynamics and
 draws no random numbers. The noise is counter-based (:mod:`mdfilm.rng`): a run is a function of
-``(seed, step)`` only, for any thread count.
+``(seed, step)`` only, for any thread count. It is uniform of unit variance by default (as LAMMPS
+``fix langevin``; ``noise="gaussian"`` restores exact normal deviates): the OU step's
+stationary variance, hence the temperature, does not depend on the distribution.
+
+Performance. The kernels run over the flat ``(3N,)`` views of C-contiguous arrays in static
+chunks (one per thread; vectorised, deterministic for a given thread count). Within one
+:meth:`Langevin.step` call of ``n`` steps the closing half kick of a step and the opening half
+kick of the next (same forces) are applied in the same pass, in the same order and arithmetic
+as two separate passes (bitwise the same result): two passes over the particles per step plus
+the force evaluation, instead of three. Prefer ``step(n)`` with ``n > 1`` on the hot path.
 
 Temperature estimator: the kinetic energy of the velocities right after the O step. For a
-harmonic system these are exactly Maxwell distributed at any stable ``dt`` (the full-step
-velocities after the last kick carry a ``1 - (omega dt)^2/4`` bias instead).
+harmonic system their variance is exactly ``kT/m`` at any stable ``dt`` (Maxwell distributed
+with the Gaussian noise); the full-step velocities after the last kick carry a
+``1 - (omega dt)^2/4`` bias instead.
 
 FIRE 2.0 (Guenole et al., Comput. Mater. Sci. 175, 109584, 2020) with the semi-implicit Euler
 step and the "inertia correction" (half step back on ``P <= 0``), converging on the largest
@@ -30,40 +40,156 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .rng import normal, step_key
+from .rng import NOISE_KINDS, normal, step_key, uniform_pm
+
+# Vectorisation needs reassociation (for the sums) and allows contraction (FMA); no flag that
+# assumes finite values, so a blow-up still shows as NaN/inf for the run's guards.
+FASTMATH = {"reassoc", "contract", "nsz"}
 
 
-@nb.njit(parallel=True, cache=True)
-def _baoab_bao_a(pos, vel, f, dt, inv_m, c1, sigma, seed, step, noise):
-    """B, A, O, A of one BAOAB step; returns sum(v^2) right after O."""
-    n = pos.shape[0]
-    h = 0.5 * dt
-    s = 0.0
+@nb.njit(inline="always", cache=True)
+def _bounds(c, nchunk, n):
+    return (c * n) // nchunk, ((c + 1) * n) // nchunk
+
+
+# The BAOA pass has no reduction, so it vectorises without reassociation; and neither it nor
+# the kick contracts ``v + hm f`` into an FMA (which LLVM may or may not do depending on how
+# often ``hm f`` is used): the two half kicks of a merged pass are then two roundings each,
+# bitwise those of two separate passes.
+FASTMATH_EXACT = {"nsz"}
+FASTMATH_KICK = {"reassoc", "nsz"}
+
+
+@nb.njit(inline="always", cache=True)
+def _bao_a_body(x, v, f, q0, h, hm, c1, sigma, key, noise, kick_first):
+    """B (twice when ``kick_first``: the previous step's closing kick), A, O, A on the flat
+    views ``x, v, f`` that start at element ``q0``. ``noise``: -1 none, 0 uniform, 1 gaussian
+    (constants after inlining, so each variant is its own loop). The flat index
+    ``q = 3 i + k`` is the RNG counter of particle i, component k. (Loops run from 0 over
+    views: numba's negative-index check would otherwise stop the vectoriser.)"""
+    for k in range(x.shape[0]):
+        vq = v[k] + hm * f[k]
+        if kick_first:
+            vq = vq + hm * f[k]
+        xq = x[k] + h * vq
+        vq = c1 * vq
+        if noise == 0:
+            vq += sigma * uniform_pm(key, q0 + k)
+        elif noise == 1:
+            vq += sigma * normal(key, q0 + k)
+        x[k] = xq + h * vq
+        v[k] = vq
+
+
+@nb.njit(cache=True, fastmath=FASTMATH_EXACT, error_model="numpy")
+def _bao_a_range(x, v, f, lo, hi, h, hm, c1, sigma, key, noise, kick_first):
+    xs = x[lo:hi]
+    vs = v[lo:hi]
+    fs = f[lo:hi]
+    q0 = lo
+    if noise == 0:
+        if kick_first:
+            _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, 0, True)
+        else:
+            _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, 0, False)
+    elif noise == 1:
+        if kick_first:
+            _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, 1, True)
+        else:
+            _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, 1, False)
+    elif kick_first:
+        _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, -1, True)
+    else:
+        _bao_a_body(xs, vs, fs, q0, h, hm, c1, sigma, key, -1, False)
+
+
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _baoab_bao_a_flat(x, v, f, h, hm, c1, sigma, seed, step, noise, kick_first, nchunk):
+    """BAOA of one BAOAB step on flat ``(3N,)`` arrays, in ``nchunk`` static chunks."""
+    n = x.shape[0]
     key = step_key(seed, step)
-    for i in prange(n):
-        for a in range(3):
-            v = vel[i, a] + h * f[i, a] * inv_m
-            x = pos[i, a] + h * v
-            v = c1 * v
-            if noise:
-                v += sigma * normal(key, 3 * i + a)
-            s += v * v
-            pos[i, a] = x + h * v
-            vel[i, a] = v
-    return s
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        _bao_a_range(x, v, f, lo, hi, h, hm, c1, sigma, key, noise, kick_first)
 
 
-@nb.njit(parallel=True, cache=True)
-def _kick(vel, f, h):
-    """``v += h f``; returns sum(v^2) afterwards."""
-    n = vel.shape[0]
-    s = 0.0
-    for i in prange(n):
-        for a in range(3):
-            v = vel[i, a] + h * f[i, a]
-            vel[i, a] = v
-            s += v * v
-    return s
+@nb.njit(cache=True, fastmath=FASTMATH_KICK, error_model="numpy")
+def _kick_range(v, f, lo, hi, hm):
+    """``v += hm f`` on ``[lo, hi)``; returns (sum v^2 before, sum v^2 after)."""
+    vs = v[lo:hi]
+    fs = f[lo:hi]
+    s0 = 0.0
+    s1 = 0.0
+    for k in range(vs.shape[0]):
+        v0 = vs[k]
+        vq = v0 + hm * fs[k]
+        vs[k] = vq
+        s0 += v0 * v0
+        s1 += vq * vq
+    return s0, s1
+
+
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _kick_flat(v, f, hm, sbuf):
+    """``v += hm f`` on flat arrays; returns (sum v^2 before, sum v^2 after)."""
+    nchunk = sbuf.shape[0]
+    n = v.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        a, b = _kick_range(v, f, lo, hi, hm)
+        sbuf[c, 0] = a
+        sbuf[c, 1] = b
+    s0 = 0.0
+    s1 = 0.0
+    for c in range(nchunk):
+        s0 += sbuf[c, 0]
+        s1 += sbuf[c, 1]
+    return s0, s1
+
+
+def _flat(a: np.ndarray) -> np.ndarray | None:
+    """The (3N,) view of a C-contiguous float64 array, or None (no copy is ever made)."""
+    if a.dtype == np.float64 and a.flags.c_contiguous:
+        return a.reshape(-1)
+    return None
+
+
+def _baoab_bao_a(pos, vel, f, dt, inv_m, c1, sigma, seed, step, noise, kick_first=False,
+                 nchunk=None, noise_kind="gaussian"):
+    """B, A, O, A of one BAOAB step (any layout), in ``nchunk`` static chunks (default: the
+    thread count).
+
+    ``noise`` (bool) switches the thermostat noise on; ``noise_kind`` picks its distribution.
+    ``kick_first`` applies the previous step's closing half kick first (same forces).
+    """
+    code = NOISE_KINDS[noise_kind] if noise else -1
+    if nchunk is None:
+        nchunk = nb.get_num_threads()
+    h = 0.5 * dt
+    hm = h * inv_m
+    xf, vf, ff = _flat(pos), _flat(vel), _flat(f)
+    if xf is None or vf is None or ff is None:  # not C-contiguous: work on flat copies
+        xf, vf, ff = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
+                      for a in (pos, vel, f))
+        _baoab_bao_a_flat(xf, vf, ff, h, hm, c1, sigma, seed, step, code, kick_first, nchunk)
+        pos[...] = xf.reshape(pos.shape)
+        vel[...] = vf.reshape(vel.shape)
+        return
+    _baoab_bao_a_flat(xf, vf, ff, h, hm, c1, sigma, seed, step, code, kick_first, nchunk)
+
+
+def _kick(vel, f, hm, sbuf=None):
+    """``v += hm f`` (any layout); returns (sum v^2 before, sum v^2 after)."""
+    if sbuf is None:
+        sbuf = np.zeros((nb.get_num_threads(), 2))
+    vf, ff = _flat(vel), _flat(f)
+    if vf is None or ff is None:
+        vf = np.ascontiguousarray(vel, dtype=np.float64).reshape(-1)
+        ff = np.ascontiguousarray(f, dtype=np.float64).reshape(-1)
+        s = _kick_flat(vf, ff, hm, sbuf)
+        vel[...] = vf.reshape(vel.shape)
+        return s
+    return _kick_flat(vf, ff, hm, sbuf)
 
 
 class Langevin:
@@ -92,10 +218,15 @@ class Langevin:
     pre_force : callable, optional
         ``pre_force(step)`` is called before each force evaluation with the index of the step
         whose forces are computed (a moving indenter sets its position there).
+    noise : {"uniform", "gaussian"}
+        Distribution of the thermostat's unit-variance deviates (:mod:`mdfilm.rng`); uniform
+        (the default, as LAMMPS ``fix langevin``) is several times cheaper.
     """
 
     def __init__(self, force_fn, pos, vel, mass=1.0, dt=0.01, damping=0.0, kT=0.0, seed=0,
-                 step=0, force=None, pre_force=None):
+                 step=0, force=None, pre_force=None, noise: str = "uniform"):
+        if noise not in NOISE_KINDS:
+            raise ValueError(f"noise must be one of {sorted(NOISE_KINDS)}, got {noise!r}")
         self.force_fn = force_fn
         self.pos = pos
         self.vel = vel
@@ -104,9 +235,11 @@ class Langevin:
         self.damping = float(damping)
         self.kT = float(kT)
         self.seed = int(seed)
+        self.noise = noise
         self.step_count = int(step)
         self.f = np.zeros_like(pos) if force is None else force
         self.pre_force = pre_force
+        self._sbuf = np.zeros((1, 2))
         self.energy = self.refresh_forces()
         self.sum_v2_mid = 0.0
         self.sum_v2_full = float(np.einsum("ij,ij->", vel, vel))
@@ -128,15 +261,23 @@ class Langevin:
         c1 = self.c1
         sigma = float(np.sqrt(self.kT * inv_m * (1.0 - c1 * c1))) if self.kT > 0 else 0.0
         noise = sigma > 0.0
-        h = 0.5 * self.dt * inv_m
+        hm = 0.5 * self.dt * inv_m
+        pending = False  # the closing half kick of the previous step, not yet applied
+        nthr = nb.get_num_threads()  # set by the force function (the system's thread count)
+        # (the BAOA pass is elementwise: its result does not depend on the chunking)
         for _ in range(n):
-            self.sum_v2_mid = _baoab_bao_a(self.pos, self.vel, self.f, self.dt, inv_m, c1,
-                                           sigma, self.seed, self.step_count, noise)
+            _baoab_bao_a(self.pos, self.vel, self.f, self.dt, inv_m, c1, sigma, self.seed,
+                         self.step_count, noise, pending, nthr, self.noise)
             if self.pre_force is not None:
                 self.pre_force(self.step_count + 1)
             self.energy = self.force_fn(self.pos, self.f)
-            self.sum_v2_full = _kick(self.vel, self.f, h)
+            pending = True
             self.step_count += 1
+        if pending:
+            # the closing kick also sums v^2 before it (= right after O: A leaves v alone)
+            if self._sbuf.shape[0] != nthr:
+                self._sbuf = np.zeros((nthr, 2))
+            self.sum_v2_mid, self.sum_v2_full = _kick(self.vel, self.f, hm, self._sbuf)
         return self.energy
 
     def kinetic_temperature(self, mid: bool = True) -> float:
@@ -149,48 +290,174 @@ class Langevin:
         return 0.5 * self.mass * self.sum_v2_full
 
 
-@nb.njit(parallel=True, cache=True)
-def _fire_stats(vel, f):
-    """P = F.v, |v|^2, |F|^2, max_i |F_i|^2."""
-    n = vel.shape[0]
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _fire_stats_range(v, f, lo, hi):
+    """P = F.v, |v|^2, |F|^2 (flat, vectorised) and max_i |F_i|^2 over particles [lo, hi)."""
     p = 0.0
     v2 = 0.0
     f2 = 0.0
+    vs = v[3 * lo:3 * hi]
+    fs = f[3 * lo:3 * hi]
+    for q in range(vs.shape[0]):
+        fq = fs[q]
+        vq = vs[q]
+        p += fq * vq
+        v2 += vq * vq
+        f2 += fq * fq
     fmax2 = 0.0
-    for i in prange(n):
-        fi2 = f[i, 0] * f[i, 0] + f[i, 1] * f[i, 1] + f[i, 2] * f[i, 2]
-        p += f[i, 0] * vel[i, 0] + f[i, 1] * vel[i, 1] + f[i, 2] * vel[i, 2]
-        v2 += vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1] + vel[i, 2] * vel[i, 2]
-        f2 += fi2
+    for i in range(hi - lo):
+        q = 3 * i
+        fi2 = fs[q] * fs[q] + fs[q + 1] * fs[q + 1] + fs[q + 2] * fs[q + 2]
         fmax2 = max(fmax2, fi2)
     return p, v2, f2, fmax2
 
 
-@nb.njit(parallel=True, cache=True)
-def _axpy(pos, vel, a):
-    n = pos.shape[0]
-    for i in prange(n):
-        for k in range(3):
-            pos[i, k] += a * vel[i, k]
-
-
-@nb.njit(parallel=True, cache=True)
-def _fire_md(pos, vel, f, dt_over_m, dt, alpha, fnorm):
-    """Semi-implicit Euler kick, FIRE mixing with |v| after the kick, then drift."""
-    n = pos.shape[0]
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _fire_stats_flat(v, f, sbuf):
+    nchunk = sbuf.shape[0]
+    n = v.shape[0] // 3
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        p, v2, f2, m2 = _fire_stats_range(v, f, lo, hi)
+        sbuf[c, 0] = p
+        sbuf[c, 1] = v2
+        sbuf[c, 2] = f2
+        sbuf[c, 3] = m2
+    p = 0.0
     v2 = 0.0
-    for i in prange(n):
-        for k in range(3):
-            v = vel[i, k] + dt_over_m * f[i, k]
-            vel[i, k] = v
-            v2 += v * v
+    f2 = 0.0
+    fmax2 = 0.0
+    for c in range(nchunk):
+        p += sbuf[c, 0]
+        v2 += sbuf[c, 1]
+        f2 += sbuf[c, 2]
+        fmax2 = max(fmax2, sbuf[c, 3])
+    return p, v2, f2, fmax2
+
+
+def _fire_stats(vel, f, sbuf=None):
+    """P = F.v, |v|^2, |F|^2, max_i |F_i|^2."""
+    if sbuf is None:
+        sbuf = np.zeros((nb.get_num_threads(), 4))
+    vf, ff = _flat(vel), _flat(f)
+    if vf is None or ff is None:
+        vf = np.ascontiguousarray(vel, dtype=np.float64).reshape(-1)
+        ff = np.ascontiguousarray(f, dtype=np.float64).reshape(-1)
+    return _fire_stats_flat(vf, ff, sbuf)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _axpy_range(x, v, a, lo, hi):
+    xs = x[lo:hi]
+    vs = v[lo:hi]
+    for k in range(xs.shape[0]):
+        xs[k] += a * vs[k]
+
+
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _axpy_flat(x, v, a, nchunk):
+    n = x.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        _axpy_range(x, v, a, lo, hi)
+
+
+def _axpy(pos, vel, a):
+    """``pos += a vel``."""
+    xf, vf = _flat(pos), _flat(vel)
+    if xf is None or vf is None:
+        pos += a * vel
+        return
+    _axpy_flat(xf, vf, a, nb.get_num_threads())
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _fire_kick_range(v, f, lo, hi, dt_over_m):
+    vs = v[lo:hi]
+    fs = f[lo:hi]
+    s = 0.0
+    for k in range(vs.shape[0]):
+        vq = vs[k] + dt_over_m * fs[k]
+        vs[k] = vq
+        s += vq * vq
+    return s
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def _fire_mix_range(x, v, f, lo, hi, one_minus_alpha, mix, dt):
+    xs = x[lo:hi]
+    vs = v[lo:hi]
+    fs = f[lo:hi]
+    for k in range(xs.shape[0]):
+        vq = one_minus_alpha * vs[k] + mix * fs[k]
+        vs[k] = vq
+        xs[k] += dt * vq
+
+
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _fire_md_flat(x, v, f, dt_over_m, dt, alpha, fnorm, sbuf):
+    nchunk = sbuf.shape[0]
+    n = x.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        sbuf[c] = _fire_kick_range(v, f, lo, hi, dt_over_m)
+    v2 = 0.0
+    for c in range(nchunk):
+        v2 += sbuf[c]
     vnorm = np.sqrt(v2)
     mix = alpha * vnorm / fnorm if fnorm > 0.0 else 0.0
-    for i in prange(n):
-        for k in range(3):
-            v = (1.0 - alpha) * vel[i, k] + mix * f[i, k]
-            vel[i, k] = v
-            pos[i, k] += dt * v
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        _fire_mix_range(x, v, f, lo, hi, 1.0 - alpha, mix, dt)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH_EXACT, error_model="numpy")
+def _fire_step_range(x, v, f, lo, hi, dt_over_m, dt, one_minus_alpha, mix):
+    xs = x[lo:hi]
+    vs = v[lo:hi]
+    fs = f[lo:hi]
+    for k in range(xs.shape[0]):
+        fk = fs[k]
+        vk = one_minus_alpha * (vs[k] + dt_over_m * fk) + mix * fk
+        vs[k] = vk
+        xs[k] += dt * vk
+
+
+@nb.njit(parallel=True, cache=True, error_model="numpy")
+def _fire_step_flat(x, v, f, dt_over_m, dt, alpha, mix, nchunk):
+    n = x.shape[0]
+    for c in prange(nchunk):
+        lo, hi = _bounds(c, nchunk, n)
+        _fire_step_range(x, v, f, lo, hi, dt_over_m, dt, 1.0 - alpha, mix)
+
+
+def _fire_step(pos, vel, f, dt_over_m, dt, alpha, mix, nchunk):
+    """Semi-implicit Euler kick, FIRE mixing with the given ``mix = alpha |v| / |F|``, drift:
+    one pass (``|v|`` after the kick is known beforehand: :meth:`FIRE.minimize`)."""
+    xf, vf, ff = _flat(pos), _flat(vel), _flat(f)
+    if xf is None or vf is None or ff is None:
+        xf, vf, ff = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
+                      for a in (pos, vel, f))
+        _fire_step_flat(xf, vf, ff, dt_over_m, dt, alpha, mix, nchunk)
+        pos[...] = xf.reshape(pos.shape)
+        vel[...] = vf.reshape(vel.shape)
+        return
+    _fire_step_flat(xf, vf, ff, dt_over_m, dt, alpha, mix, nchunk)
+
+
+def _fire_md(pos, vel, f, dt_over_m, dt, alpha, fnorm, sbuf=None):
+    """Semi-implicit Euler kick, FIRE mixing with |v| after the kick, then drift."""
+    if sbuf is None:
+        sbuf = np.zeros(nb.get_num_threads())
+    xf, vf, ff = _flat(pos), _flat(vel), _flat(f)
+    if xf is None or vf is None or ff is None:
+        xf, vf, ff = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
+                      for a in (pos, vel, f))
+        _fire_md_flat(xf, vf, ff, dt_over_m, dt, alpha, fnorm, sbuf)
+        pos[...] = xf.reshape(pos.shape)
+        vel[...] = vf.reshape(vel.shape)
+        return
+    _fire_md_flat(xf, vf, ff, dt_over_m, dt, alpha, fnorm, sbuf)
 
 
 @dataclass
@@ -249,7 +516,10 @@ class FIRE:
         n_pos = 0
         n_neg = 0
         energy = self.force_fn(pos, f)
-        p, v2, f2, fmax2 = _fire_stats(vel, f)
+        nthr = nb.get_num_threads()  # set by the force function (the system's thread count)
+        sb4 = np.zeros((nthr, 4))
+        sb1 = np.zeros(nthr)
+        p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
         it = 0
         while it < max_iter:
             if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
@@ -271,9 +541,16 @@ class FIRE:
                     alpha = self.alpha0
                 _axpy(pos, vel, -0.5 * dt)  # inertia correction
                 vel[:] = 0.0
-            _fire_md(pos, vel, f, dt / self.mass, dt, alpha, np.sqrt(f2))
+                p = v2 = 0.0
+            # |v + dt/m F|^2 from the sums of the last stats pass: kick, mix and drift are then
+            # one pass over the particles
+            dtm = dt / self.mass
+            vnorm = np.sqrt(max(v2 + 2.0 * dtm * p + dtm * dtm * f2, 0.0))
+            fnorm = np.sqrt(f2)
+            mix = alpha * vnorm / fnorm if fnorm > 0.0 else 0.0
+            _fire_step(pos, vel, f, dtm, dt, alpha, mix, nthr)
             energy = self.force_fn(pos, f)
-            p, v2, f2, fmax2 = _fire_stats(vel, f)
+            p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
             it += 1
         self.total_iter += it
         return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)

@@ -1,17 +1,108 @@
 """The simulated system: particles, box and the list of active force terms.
 
-The system holds state (positions, velocities) and composes the terms: :meth:`System.compute`
-clears the per-chunk force buffers, lets every active term add into them, reduces them once,
-and records each term's energy. Integrators and protocols only see "a function that fills
-forces and returns the energy".
+The system holds state (positions, velocities) and composes the terms. :meth:`System.compute`
+evaluates the lattice terms (stretch, liquid springs, bending, linear gravity, indenter) with
+the fused gather kernels of :mod:`mdfilm.forces._stencil` when the topology is the periodic
+lattice's (it always is for scenes built from :mod:`mdfilm.lattice`): one pass per particle,
+no scatter and no reduction. Any other term (contact, tilted gravity, or a term the stencil
+cannot represent) adds into per-chunk scatter buffers through its own
+:meth:`~mdfilm.forces.base.Term.compute`, and the fused pass adds those buffers in as it
+writes the forces. Each term's energy is recorded either way. Integrators and protocols only
+see "a function that fills forces and returns the energy".
 """
 from __future__ import annotations
 
 import numba
 import numpy as np
+from numba import prange
 
 from .forces._kernels import reduce_chunks, zero3
+from .forces._stencil import build_plan
 from .forces.base import Term
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _remove_mean_xy(out, sbuf):
+    """``out[:, :2] -= mean(out[:, :2])`` in static chunks (deterministic per thread count)."""
+    n = out.shape[0]
+    nchunk = sbuf.shape[0]
+    for c in prange(nchunk):
+        lo = (c * n) // nchunk
+        hi = ((c + 1) * n) // nchunk
+        sx = 0.0
+        sy = 0.0
+        for i in range(lo, hi):
+            sx += out[i, 0]
+            sy += out[i, 1]
+        sbuf[c, 0] = sx
+        sbuf[c, 1] = sy
+    mx = 0.0
+    my = 0.0
+    for c in range(nchunk):
+        mx += sbuf[c, 0]
+        my += sbuf[c, 1]
+    mx /= n
+    my /= n
+    for c in prange(nchunk):
+        lo = (c * n) // nchunk
+        hi = ((c + 1) * n) // nchunk
+        for i in range(lo, hi):
+            out[i, 0] -= mx
+            out[i, 1] -= my
+    return mx, my
+
+
+@numba.njit(parallel=True, cache=True)
+def _zero_rows(buf, idx):
+    """``buf[:, idx, :] = 0`` for a (nchunk, N, k) buffer."""
+    nchunk, _, k = buf.shape
+    for m in prange(idx.shape[0]):
+        i = idx[m]
+        for c in range(nchunk):
+            for a in range(k):
+                buf[c, i, a] = 0.0
+
+
+def _touched(terms, n: int):
+    """Sorted particles whose forces the scatter ``terms`` can change, or None when some term
+    does not say (then its buffers are cleared and added in full). Worth it only when it is
+    a small part of the system (contact acts on the sheet only)."""
+    from .forces.contact import Contact
+
+    parts = []
+    for t in terms:
+        if type(t) is Contact:
+            parts.append(np.asarray(t.nlist.members, np.int64))
+        else:
+            return None
+    idx = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
+    return idx if len(idx) < 0.5 * n else None
+
+
+_THREADS = [None]  # the thread count the systems last set
+
+
+def _use_threads(n: int) -> None:
+    """``numba.set_num_threads(n)`` unless a system already set it (``get_num_threads`` costs
+    a microsecond and a half). Someone else calling numba directly in between only changes how
+    the work is spread: every kernel splits its work into the system's own static chunks, so
+    the results do not depend on the number of threads that run them."""
+    if _THREADS[0] != n:
+        numba.set_num_threads(n)
+        _THREADS[0] = n
+
+
+def remove_mean_xy(out: np.ndarray, nchunk: int | None = None) -> tuple[float, float]:
+    """Subtract the mean in-plane force from ``out`` (N, 3) in place; returns the mean removed.
+
+    The same as ``out[:, :2] -= out[:, :2].mean(axis=0)`` (to rounding) at ~0.5 ns per
+    particle instead of ~28 (NumPy's mean over the strided columns is slow): use it to hold a
+    periodic film's centre of mass in x and y."""
+    if nchunk is None:
+        nchunk = numba.get_num_threads()
+    if len(out) == 0:
+        return 0.0, 0.0
+    return _remove_mean_xy(out, np.zeros((nchunk, 2)))
 
 
 class System:
@@ -32,10 +123,13 @@ class System:
         the serial path.
     is_sheet : (N,) bool, optional
         Sheet flag, kept for writers and analysis.
+    fused : bool
+        Use the fused lattice kernels where they apply (default). ``False`` runs every term
+        through its own scatter kernel (the reference path; tests compare the two).
     """
 
     def __init__(self, positions, box, terms: list[Term], mass: float = 1.0,
-                 threads: int | None = None, is_sheet=None):
+                 threads: int | None = None, is_sheet=None, fused: bool = True):
         self.pos = np.array(positions, dtype=np.float64, order="C")
         self.vel = np.zeros_like(self.pos)
         self.force = np.zeros_like(self.pos)
@@ -47,6 +141,7 @@ class System:
         self.mass = float(mass)
         self.is_sheet = (np.zeros(len(self.pos), bool) if is_sheet is None
                          else np.asarray(is_sheet, bool))
+        self.fused = bool(fused)
         self.set_threads(threads)
         self.energies: dict[str, float] = {t.name: 0.0 for t in self.terms}
         self.n_force_calls = 0
@@ -57,11 +152,20 @@ class System:
             threads = numba.get_num_threads()
         threads = int(min(threads, numba.config.NUMBA_NUM_THREADS))
         numba.set_num_threads(threads)
+        _THREADS[0] = threads
         self.threads = threads
-        n = len(self.pos)
-        self._fbuf = np.zeros((threads, n, 3))
+        self._fbuf_arr = None  # per-chunk scatter buffers, allocated when a term needs them
         self._ebuf = np.zeros(threads)
         self._vbuf = None
+        self._plans: dict = {}  # tuple of term ids -> (StencilPlan or None, fused, rest)
+        self._msbuf = None
+
+    @property
+    def _fbuf(self) -> np.ndarray:
+        """(threads, N, 3) per-chunk force buffers of the scatter path (allocated lazily)."""
+        if self._fbuf_arr is None:
+            self._fbuf_arr = np.zeros((self.threads, len(self.pos), 3))
+        return self._fbuf_arr
 
     @property
     def n(self) -> int:
@@ -84,16 +188,98 @@ class System:
         :attr:`energies`. ``terms`` restricts the evaluation (tests, analysis)."""
         pos = self.pos if pos is None else pos
         out = self.force if out is None else out
-        numba.set_num_threads(self.threads)  # this system's thread count (1 = serial path)
-        zero3(self._fbuf)
+        _use_threads(self.threads)  # this system's thread count (1 = serial)
+        terms = self.terms if terms is None else terms
+        plan, fused, rest, _, touched, frow = self._plan_entry(terms)
+        en = self.energies
+        if plan is None:
+            fbuf = self._fbuf
+            zero3(fbuf)
+            for t in rest:
+                en[t.name] = t.compute(pos, self.box, fbuf, self._ebuf)
+            reduce_chunks(fbuf, out)
+        else:
+            fbuf = None
+            if rest:
+                fbuf = self._fbuf
+                if touched is None:
+                    zero3(fbuf)
+                else:  # the scatter terms write only these particles' rows
+                    _zero_rows(fbuf, touched)
+                for t in rest:
+                    en[t.name] = t.compute(pos, self.box, fbuf, self._ebuf)
+            plan.run(pos, out, fbuf, en, frow)
         total = 0.0
-        for t in (self.terms if terms is None else terms):
-            e = t.compute(pos, self.box, self._fbuf, self._ebuf)
-            self.energies[t.name] = e
-            total += e
-        reduce_chunks(self._fbuf, out)
+        for t in terms:
+            total += en[t.name]
         self.n_force_calls += 1
         return total
+
+    def plan(self, terms: list[Term] | None = None):
+        """``(plan, fused, rest)`` for ``terms``: the fused-kernel plan (or None), the terms it
+        evaluates and the terms left to their own scatter kernels. Cached; rebuilt when a
+        term's topology array is replaced."""
+        terms = self.terms if terms is None else terms
+        hit = self._plan_entry(terms)
+        return hit[0], hit[1], hit[2]
+
+    def _plan_entry(self, terms):
+        key = tuple(map(id, terms))
+        hit = self._plans.get(key)
+        if hit is not None and (hit[0] is None or not hit[0].stale()):
+            return hit
+        plan, fused = (build_plan(terms, len(self.pos), self.box, self.threads)
+                       if self.fused else (None, []))
+        ids = {id(t) for t in fused}
+        rest = [t for t in terms if id(t) not in ids]
+        touched = frow = None
+        if plan is not None and rest:
+            touched = _touched(rest, len(self.pos))
+            if touched is not None:
+                frow = np.zeros(plan.ny, np.uint8)
+                frow[np.unique(touched // plan.nx)] = 1
+        hit = (plan, fused, rest, list(terms), touched, frow)
+        self._plans[key] = hit
+        return hit
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the system's arrays, its terms' arrays (topology, neighbour list) and
+        the fused plan of the full term list (plans cached for other subsets of the terms,
+        made by tests and benchmarks, are not counted)."""
+        seen: set[int] = set()
+        total = 0
+
+        def add(a):
+            nonlocal total
+            if isinstance(a, np.ndarray) and id(a) not in seen:
+                seen.add(id(a))
+                total += a.nbytes
+
+        for a in (self.pos, self.vel, self.force, self._fbuf_arr, self.is_sheet, self._ebuf):
+            add(a)
+        for t in self.terms:
+            for v in vars(t).values():
+                add(v)
+            nl = getattr(t, "nlist", None)
+            if nl is not None:
+                for v in vars(nl).values():
+                    add(v)
+        plan = self.plan()[0]
+        if plan is not None:
+            for v in vars(plan).values():
+                add(v)
+        return total
+
+    def remove_mean_xy(self, out: np.ndarray) -> tuple[float, float]:
+        """Subtract the mean in-plane force from ``out`` (see :func:`remove_mean_xy`), in this
+        system's thread count."""
+        _use_threads(self.threads)
+        sb = self._msbuf
+        if sb is None or sb.shape[0] != self.threads:
+            sb = self._msbuf = np.zeros((self.threads, 2))
+        if len(out) == 0:
+            return 0.0, 0.0
+        return _remove_mean_xy(out, sb)
 
     def virial(self, pos: np.ndarray | None = None, terms: list[Term] | None = None,
                internal_only: bool = True) -> np.ndarray:
