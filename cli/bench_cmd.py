@@ -55,7 +55,7 @@ The machine's other load changes the numbers: repeat, and quote medians."""
 @click.option("--threads", default=None, callback=_threads,
               help="Comma-separated thread counts ('max' = all); default: 1 and all.")
 @click.option("--steps", type=click.IntRange(1), default=None,
-              help="Steps per timing (default: about 2e6 particle-steps, 3 to 200).")
+              help="Steps per timing (default: about 4e6 particle-steps, 5 to 400).")
 @click.option("--repeats", type=click.IntRange(1), default=7, show_default=True,
               help="Timings per case; the median is reported.")
 @click.option("--contact", is_flag=True, help="Add sheet self-contact (with its neighbour list).")

@@ -186,8 +186,8 @@ def measure(scene: BenchScene, threads: int, steps: int = 50, repeats: int = 7,
 
 
 @nb.njit(cache=True)
-def _pass_harness(which, pos, X, NU, ND, GU, GD, F, BT, HM, trow, bc0, bc1, seg_ptr, segs, gw,
-                  out, fp, nx, ny, reps):
+def _pass_harness(which, pos, X, NU, ND, GU, GD, TG, F, BT, HM, trow, bc0, bc1, seg_ptr, segs,
+                  gw, out, fp, nx, ny, reps):
     """Run one stage of the fused pass over every row ``reps`` times (serial), as
     :func:`mdfilm.forces._stencil.fused_forces` does, for :func:`profile_passes`."""
     S = _S
@@ -218,12 +218,12 @@ def _pass_harness(which, pos, X, NU, ND, GU, GD, F, BT, HM, trow, bc0, bc1, seg_
                     P1 = segs[sg, 1] + 1
                     kind = segs[sg, 2]
                     if kind == 1 and which == 3:
-                        e += S._liquid_run(X, F, q & 3, (q + 1) & 3, (q - 1) & 3, o, P0, P1,
-                                           fp[4], Lx, Ly, iLx, iLy)
+                        e += S._liquid_run(X, F, TG, q & 3, (q + 1) & 3, (q - 1) & 3, o, P0,
+                                           P1, fp[4], Lx, Ly, iLx, iLy)
                     elif kind == 2 and which == 4:
-                        a, b = S._mixed_run_bend(X, BT, GU, GD, F, q & 3, (q + 1) & 3,
-                                                 (q - 1) & 3, R, q & 3, (q - 1) & 3, o, P0, P1,
-                                                 fp[2], fp[3], fp[4], Lx, Ly, iLx, iLy)
+                        a, b = S._mixed_run_bend(X, BT, GU, GD, TG, F, q & 3, (q + 1) & 3,
+                                                 (q - 1) & 3, R, q & 3, (q - 1) & 3, 0, 0, o,
+                                                 P0, P1, fp[2], fp[3], fp[4], Lx, Ly, iLx, iLy)
                         e += a + b
             elif which == 5:
                 eg, hits = S._gravity_row(X, F, gw[R * nx:(R + 1) * nx], fp[6], q & 3, nx, ic,
@@ -255,7 +255,8 @@ def profile_passes(scene: BenchScene, repeats: int = 5, inner: int | None = None
     P = system.plan()[0]
     n = system.n
     inner = inner or max(2, int(2e6 // n))
-    args = (pos, P.Xr[0], P.NUr[0], P.NDr[0], P.GUr[0], P.GDr[0], P.Fbuf[0], P.BT, P.HM,
+    args = (pos, P.Xr[0], P.NUr[0], P.NDr[0], P.GUr[0], P.GDr[0], P.TGr[0], P.Fbuf[0], P.BT,
+            P.HM,
             P.trow, P.bc0, P.bc1, P.seg_ptr, P.segs, P.gw, out, P.fp, P.nx, P.ny)
     res = {}
     for w, name in enumerate(PASSES):
@@ -403,7 +404,7 @@ def run(sizes=(1e4, 1e5, 1e6), threads=None, steps: int | None = None, repeats: 
     for size in sizes:
         scene = bench_scene(size, contact=contact)
         n = scene.n
-        nsteps = steps if steps else int(np.clip(2e6 / n, 3, 200))
+        nsteps = steps if steps else int(np.clip(4e6 / n, 5, 400))
         for th in threads:
             if log:
                 log(f"N = {n}, threads = {th}: {nsteps} steps x {repeats} repeats ...")

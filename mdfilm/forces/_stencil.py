@@ -123,13 +123,14 @@ def _rsqrt(x):
     return y * (1.5 - h * y * y)
 
 
-#: LLVM vectorises the column loops 8 doubles wide and unrolls them 4 times, so a loop runs
-#: vectorised only over whole multiples of 32 iterations and the rest (up to 31) in a scalar
-#: loop that is 4-5 times slower per column (the mixed kernel: ~45 ns). Every run is
-#: therefore rounded up to a multiple of VSTEP columns: the extra columns read the rows'
-#: padding (PAD zero columns after the right ghost), write only into places that are
-#: rewritten later or never read (the next run's columns of the row buffer, padding), and
-#: their energies are masked out.
+#: The column loops of the liquid, normals, G and tilted-gravity kernels run over a multiple of
+#: VSTEP columns (one AVX-512 vector of doubles), so that a run never ends in LLVM's scalar
+#: remainder loop (4-5 times slower per column); the extra columns read the rows' padding
+#: (PAD zero columns after the right ghost), write only into places that are rewritten later
+#: or never read (the next run's columns of the row buffer, padding), and their energies are
+#: masked out. (Larger steps cost more than they save; the mixed kernel, whose masked
+#: reductions would not vectorise, gets whole blocks by widening its runs at plan time:
+#: :data:`MIXED_BLOCK`.)
 VSTEP = 8
 PAD = VSTEP + 8
 
@@ -394,10 +395,9 @@ def _liquid_body(X, F, TG, R, Ru, Rd, t0, t1, o, P0, P1, kl, Lx, Ly, iLx, iLy, t
 
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _liquid_run(X, F, R, Ru, Rd, o, P0, P1, kl, Lx, Ly, iLx, iLy):
-    """All six bonds liquid springs (see :func:`_liquid_body`)."""
-    return _liquid_body(X, F, F[:, None, :], R, Ru, Rd, 0, 0, o, P0, P1, kl, Lx, Ly, iLx,
-                        iLy, False)
+def _liquid_run(X, F, TG, R, Ru, Rd, o, P0, P1, kl, Lx, Ly, iLx, iLy):
+    """All six bonds liquid springs (see :func:`_liquid_body`; ``TG`` is not read)."""
+    return _liquid_body(X, F, TG, R, Ru, Rd, 0, 0, o, P0, P1, kl, Lx, Ly, iLx, iLy, False)
 
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
@@ -425,10 +425,11 @@ def _cross_add(sx, sy, sz, ax, ay, az, gx, gy, gz):
 
 
 @nb.njit(inline="always", cache=True, fastmath=FASTMATH, error_model="numpy")
-def _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, bend, Lx,
-                Ly, iLx, iLy):
-    """Any bond types per slot, and bending from G (rows t0 = this row's triangles, t1 = the
-    row below's). Returns (stretch energy, liquid energy) of the bonds E, NE, NW."""
+def _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl,
+                bend, tilt, Lx, Ly, iLx, iLy):
+    """Any bond types per slot, bending from G (rows t0 = this row's triangles, t1 = the row
+    below's) when ``bend``, tilted gravity from TG (rows s0, s1) when ``tilt``. Returns
+    (stretch energy, liquid energy) of the bonds E, NE, NW."""
     b = P0 - 1
     rx = X[0, R, b:]
     ry = X[1, R, b:]
@@ -454,6 +455,14 @@ def _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, 
     hdx = GD[0, t1, b + o:]
     hdy = GD[1, t1, b + o:]
     hdz = GD[2, t1, b + o:]
+    thu = TG[0, s0, b:]
+    tqu = TG[1, s0, b:]
+    thd = TG[2, s0, b:]
+    tqd = TG[3, s0, b:]
+    thu1 = TG[0, s1, b + o:]
+    tqu1 = TG[1, s1, b + o:]
+    thd1 = TG[2, s1, b + o:]
+    tqd1 = TG[3, s1, b + o:]
     fx = F[0, P0:]
     fy = F[1, P0:]
     fz = F[2, P0:]
@@ -517,6 +526,15 @@ def _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, 
             # down(SE) = (SE, E, p): (d_SE - d_E) x G
             sfx, sfy, sfz = _cross_add(sfx, sfy, sfz, sex - ex, sey - ey, sez - ez,
                                        hdx[k + 1], hdy[k + 1], hdz[k + 1])
+        if tilt:
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, ex - nex, ey - ney, thu[k + 1], tqu[k + 1])
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, nex - nwx, ney - nwy, thd[k + 1],
+                                      tqd[k + 1])
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, nwx - wx, nwy - wy, thu[k], tqu[k])
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, wx - swx, wy - swy, thd1[k], tqd1[k])
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, swx - sex, swy - sey, thu1[k], tqu1[k])
+            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, sex - ex, sey - ey, thd1[k + 1],
+                                      tqd1[k + 1])
         fx[k] = sfx
         fy[k] = sfy
         fz[k] = sfz
@@ -524,17 +542,31 @@ def _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, 
 
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_bend(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, Lx, Ly,
-                    iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, True,
-                       Lx, Ly, iLx, iLy)
+def _mixed_run_bend(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
+                    Ly, iLx, iLy):
+    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
+                       kl, True, False, Lx, Ly, iLx, iLy)
 
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_flat(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, Lx, Ly,
-                    iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, F, R, Ru, Rd, Rb, t0, t1, o, P0, P1, ks, r0, kl, False,
-                       Lx, Ly, iLx, iLy)
+def _mixed_run_flat(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
+                    Ly, iLx, iLy):
+    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
+                       kl, False, False, Lx, Ly, iLx, iLy)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
+def _mixed_run_bend_tilt(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
+                         Ly, iLx, iLy):
+    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
+                       kl, True, True, Lx, Ly, iLx, iLy)
+
+
+@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
+def _mixed_run_flat_tilt(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
+                         Ly, iLx, iLy):
+    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
+                       kl, False, True, Lx, Ly, iLx, iLy)
 
 
 @nb.njit(cache=True, error_model="numpy", **NOALIAS)
@@ -888,28 +920,42 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
                 sR = q & 3
                 sU = (q + 1) & 3
                 sD = (q - 1) & 3
+                tl = tilt and tgrow[R] != 0
                 for s in range(seg_ptr[R], seg_ptr[R + 1]):
                     P0 = segs[s, 0] + 1
                     P1 = segs[s, 1] + 1
                     kind = segs[s, 2]
                     if kind == SEG_LIQUID:
-                        el += _liquid_run(X, F, sR, sU, sD, o, P0, P1, kl, Lx, Ly, iLx, iLy)
-                    elif kind == SEG_MIXED:
-                        if bend:
-                            a1, a2 = _mixed_run_bend(X, BT, GU, GD, F, sR, sU, sD, R, gcur,
-                                                     gprev, o, P0, P1, ks, r0, kl, Lx, Ly, iLx,
-                                                     iLy)
+                        if tl:
+                            el += _liquid_run_tilt(X, F, TG, sR, sU, sD, tcur, tprev, o, P0, P1,
+                                                   kl, Lx, Ly, iLx, iLy)
                         else:
-                            a1, a2 = _mixed_run_flat(X, BT, GU, GD, F, sR, sU, sD, R, gcur,
-                                                     gprev, o, P0, P1, ks, r0, kl, Lx, Ly, iLx,
-                                                     iLy)
+                            el += _liquid_run(X, F, TG, sR, sU, sD, o, P0, P1, kl, Lx, Ly, iLx,
+                                              iLy)
+                    elif kind == SEG_MIXED:
+                        if bend and tl:
+                            a1, a2 = _mixed_run_bend_tilt(X, BT, GU, GD, TG, F, sR, sU, sD, R,
+                                                          gcur, gprev, tcur, tprev, o, P0, P1,
+                                                          ks, r0, kl, Lx, Ly, iLx, iLy)
+                        elif bend:
+                            a1, a2 = _mixed_run_bend(X, BT, GU, GD, TG, F, sR, sU, sD, R, gcur,
+                                                     gprev, 0, 0, o, P0, P1, ks, r0, kl, Lx,
+                                                     Ly, iLx, iLy)
+                        elif tl:
+                            a1, a2 = _mixed_run_flat_tilt(X, BT, GU, GD, TG, F, sR, sU, sD, R,
+                                                          gcur, gprev, tcur, tprev, o, P0, P1,
+                                                          ks, r0, kl, Lx, Ly, iLx, iLy)
+                        else:
+                            a1, a2 = _mixed_run_flat(X, BT, GU, GD, TG, F, sR, sU, sD, R, gcur,
+                                                     gprev, 0, 0, o, P0, P1, ks, r0, kl, Lx,
+                                                     Ly, iLx, iLy)
                         es += a1
                         el += a2
                     else:
                         _zero_run(F, P0, P1)
-                if tilt and tgrow[R] != 0:
-                    _tilt_gather(X, TG, F, sR, sU, sD, tcur, tprev, o, 1, nx + 1, Lx, Ly, iLx,
-                                 iLy)
+                        if tl:  # particles with no bond can still carry tilted triangles
+                            _tilt_gather(X, TG, F, sR, sU, sD, tcur, tprev, o, P0, P1, Lx, Ly,
+                                         iLx, iLy)
                 eg, hits = _gravity_row(X, F, gw[R * nx:(R + 1) * nx], kg, sR, nx, ic, ind,
                                         Lx, Ly, iLx, iLy)
                 ac[0] += eg
