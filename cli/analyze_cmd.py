@@ -12,14 +12,12 @@ directory or an option is malformed; 1 when the analysis itself fails.
 """
 from __future__ import annotations
 
-import sys
 
 import click
 
+from ._errors import fail as _fail
 
-def _fail(msg: str, code: int = 2):
-    click.echo(f"mdfilm: error: {' '.join(str(msg).split())}", err=True)
-    sys.exit(code)
+
 
 
 def _g(x, unit=""):

@@ -4,30 +4,10 @@ from __future__ import annotations
 
 import click
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+from ._errors import EXIT_FAILED, EXIT_USAGE, one_line_usage
+from ._errors import OneLineError as _Error
 
-
-def _one_line(s) -> str:
-    return " ".join(str(s).split())
-
-
-class _Error(click.ClickException):
-    """One line ``mdfilm: error: <message>`` on stderr, with an exit status."""
-
-    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
-        super().__init__(_one_line(message))
-        self.exit_code = exit_code
-
-    def show(self, file=None) -> None:
-        click.echo(f"mdfilm: error: {self.message}", err=True)
-
-
-class _OneLineUsage(click.Command):
-    def parse_args(self, ctx, args):
-        try:
-            return super().parse_args(ctx, args)
-        except click.UsageError as e:
-            raise _Error(f"{e.format_message()} (see 'mdfilm export-lammps --help')") from None
+_OneLineUsage = one_line_usage("export-lammps")
 
 
 HELP = """Write DIR/data.lammps and DIR/in.lammps: the scene of CONFIG in stock LAMMPS, in

@@ -9,33 +9,9 @@ from pathlib import Path
 
 import click
 
-#: Exit statuses (cli/main.py): 0 success, 2 bad config or arguments, 1 failure during the run.
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+from ._errors import EXIT_FAILED, EXIT_OK, EXIT_USAGE, OneLineError, one_line_usage
 
-
-def _one_line(s) -> str:
-    return " ".join(str(s).split())
-
-
-class OneLineError(click.ClickException):
-    """An error shown as a single line ``mdfilm: error: <message>`` on stderr."""
-
-    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
-        super().__init__(_one_line(message))
-        self.exit_code = exit_code
-
-    def show(self, file=None) -> None:
-        click.echo(f"mdfilm: error: {self.message}", err=True)
-
-
-class _OneLineUsage(click.Command):
-    """Argument errors (a bad ``--threads``, a missing CONFIG, ...) on one line, exit 2."""
-
-    def parse_args(self, ctx, args):
-        try:
-            return super().parse_args(ctx, args)
-        except click.UsageError as e:
-            raise OneLineError(f"{e.format_message()} (see 'mdfilm run --help')") from None
+_OneLineUsage = one_line_usage("run")
 
 
 HELP = """Run the indentation described by CONFIG (a TOML file, SI units) and write its run

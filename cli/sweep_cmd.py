@@ -6,28 +6,10 @@ import sys
 
 import click
 
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+from ._errors import EXIT_FAILED, EXIT_USAGE, one_line, one_line_usage
+from ._errors import OneLineError as _Error
 
-
-def _one_line(s) -> str:
-    return " ".join(str(s).split())
-
-
-class _Error(click.ClickException):
-    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
-        super().__init__(_one_line(message))
-        self.exit_code = exit_code
-
-    def show(self, file=None) -> None:
-        click.echo(f"mdfilm: error: {self.message}", err=True)
-
-
-class _OneLineUsage(click.Command):
-    def parse_args(self, ctx, args):
-        try:
-            return super().parse_args(ctx, args)
-        except click.UsageError as e:
-            raise _Error(f"{e.format_message()} (see 'mdfilm sweep --help')") from None
+_OneLineUsage = one_line_usage("sweep")
 
 
 HELP = """Run every scene of SWEEP.toml (a base config plus a [grid] of values and/or a list
@@ -88,5 +70,5 @@ def sweep(sweep_file, out, workers, scheduler, threads, retry_failed, no_analyze
                    f"{res.manifest}; interrupted ones resume on the next run, failed ones with "
                    "--retry-failed):", err=True)
         for name, err in res.failed.items():
-            click.echo(f"  {name}: {_one_line(err)}", err=True)
+            click.echo(f"  {name}: {one_line(err)}", err=True)
         sys.exit(EXIT_FAILED)

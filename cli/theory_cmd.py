@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from types import SimpleNamespace
 
 import click
 import numpy as np
+
+from ._errors import fail as _fail
 
 UNITS = {
     "capillary_length": "m", "curvature_length": "m", "bending_length": "m",
@@ -32,9 +33,6 @@ UNITS = {
 }
 
 
-def _fail(msg: str, code: int = 2):
-    click.echo(f"mdfilm: error: {' '.join(str(msg).split())}", err=True)
-    sys.exit(code)
 
 
 def depth_schedule(cfg) -> np.ndarray:
