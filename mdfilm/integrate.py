@@ -47,6 +47,11 @@ from .rng import NOISE_KINDS, normal, step_key, uniform_pm
 FASTMATH = {"reassoc", "contract", "nsz"}
 
 
+#: Chunks of every reduction (kinetic energy, FIRE's P, |v|, |F|): fixed, so that sums round
+#: the same way for any thread count and runs are reproducible serial and parallel
+REDUCE_CHUNKS = 16
+
+
 @nb.njit(inline="always", cache=True)
 def _bounds(c, nchunk, n):
     return (c * n) // nchunk, ((c + 1) * n) // nchunk
@@ -275,8 +280,8 @@ class Langevin:
             self.step_count += 1
         if pending:
             # the closing kick also sums v^2 before it (= right after O: A leaves v alone)
-            if self._sbuf.shape[0] != nthr:
-                self._sbuf = np.zeros((nthr, 2))
+            if self._sbuf.shape[0] != REDUCE_CHUNKS:
+                self._sbuf = np.zeros((REDUCE_CHUNKS, 2))
             self.sum_v2_mid, self.sum_v2_full = _kick(self.vel, self.f, hm, self._sbuf)
         return self.energy
 
@@ -516,9 +521,11 @@ class FIRE:
         n_pos = 0
         n_neg = 0
         energy = self.force_fn(pos, f)
-        nthr = nb.get_num_threads()  # set by the force function (the system's thread count)
-        sb4 = np.zeros((nthr, 4))
-        sb1 = np.zeros(nthr)
+        # the reductions (P, |v|, |F|) sum in a fixed number of chunks, whatever the thread
+        # count, so a minimisation is bitwise the same serial and parallel
+        sb4 = np.zeros((REDUCE_CHUNKS, 4))
+        sb1 = np.zeros(REDUCE_CHUNKS)
+        nthr = nb.get_num_threads()  # the elementwise passes: set by the force function
         p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
         it = 0
         while it < max_iter:

@@ -11,6 +11,8 @@ Two protocols, both displacement-controlled with the indenter's centre moving do
 ``dynamic``
     The paper's protocol: damped Langevin dynamics with the indenter moving down at a constant
     speed; a record is taken each time it passes a scheduled depth. "time" is reduced time.
+    With ``protocol.speed_ramp`` the speed grows in proportion to the depth beyond the first
+    recorded depth (the force grows with depth, so the relative lag stays roughly constant).
 
 All quantities here are reduced (:mod:`mdfilm.units`); :mod:`mdfilm.run` converts to SI.
 The full state needed to continue a run bit for bit is :meth:`Simulation.state`.
@@ -163,7 +165,7 @@ class Simulation:
         mass fixed in x and y (a constraint, not a force: the indenter's own reaction and all
         energies are untouched)."""
         e = self.system.compute(pos, out)
-        out[:, :2] -= out[:, :2].mean(axis=0)
+        self.system.remove_mean_xy(out)
         self._n_eval = getattr(self, "_n_eval", 0) + 1
         if self._n_eval % GUARD_EVERY == 0:
             self._guard_motion(pos, e, out)
@@ -337,7 +339,16 @@ class Simulation:
     def _move_probe(self, step: int) -> None:
         # constant speed from the last turning point (down while loading, up while unloading)
         s0, d0, sign = self._dyn_start
-        self.indenter.depth = d0 + sign * self.speed * self.dt * (step - s0)
+        if not self.cfg.protocol.speed_ramp:
+            self.indenter.depth = d0 + sign * self.speed * self.dt * (step - s0)
+            return
+        # speed_ramp: v(depth) = speed * max(1, depth/d_r), d_r the first recorded depth. In
+        # the coordinate u(d) = d (d <= d_r), d_r (1 + ln(d/d_r)) (d > d_r), du/dd = speed/v,
+        # the probe moves at the constant speed: closed form in the step, as without the ramp
+        d_r = float(self.schedule[0])
+        u0 = d0 if d0 <= d_r else d_r * (1.0 + np.log(d0 / d_r))
+        u = u0 + sign * self.speed * self.dt * (step - s0)
+        self.indenter.depth = u if u <= d_r else d_r * float(np.exp(u / d_r - 1.0))
 
     def _advance_dynamic(self, integ: Langevin, target: float) -> Record:
         down = self.index < self.n_load

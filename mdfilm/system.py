@@ -21,9 +21,14 @@ from .forces._stencil import build_plan
 from .forces.base import Term
 
 
+#: Chunks of the mean in-plane force sum (fixed, so the sum's rounding is thread-independent)
+MEAN_CHUNKS = 16
+
+
 @numba.njit(parallel=True, cache=True, error_model="numpy")
 def _remove_mean_xy(out, sbuf):
-    """``out[:, :2] -= mean(out[:, :2])`` in static chunks (deterministic per thread count)."""
+    """``out[:, :2] -= mean(out[:, :2])`` in ``len(sbuf)`` static chunks (deterministic for a
+    given chunk count, whatever the thread count)."""
     n = out.shape[0]
     nchunk = sbuf.shape[0]
     for c in prange(nchunk):
@@ -271,12 +276,14 @@ class System:
         return total
 
     def remove_mean_xy(self, out: np.ndarray) -> tuple[float, float]:
-        """Subtract the mean in-plane force from ``out`` (see :func:`remove_mean_xy`), in this
-        system's thread count."""
+        """Subtract the mean in-plane force from ``out`` (see :func:`remove_mean_xy`).
+
+        Summed in :data:`MEAN_CHUNKS` fixed chunks whatever the thread count, so a run gives
+        bitwise the same trajectory serial and parallel (the fused forces already do)."""
         _use_threads(self.threads)
         sb = self._msbuf
-        if sb is None or sb.shape[0] != self.threads:
-            sb = self._msbuf = np.zeros((self.threads, 2))
+        if sb is None:
+            sb = self._msbuf = np.zeros((MEAN_CHUNKS, 2))
         if len(out) == 0:
             return 0.0, 0.0
         return _remove_mean_xy(out, sb)

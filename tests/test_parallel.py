@@ -53,3 +53,24 @@ def test_fire_serial_equals_parallel():
         FIRE(system.compute, system.pos, dt=0.3 / w, dt_max=1.0 / w, max_iter=300).minimize()
         out.append(system.pos.copy())
     assert np.abs(out[0] - out[1]).max() <= 1e-9
+
+
+def test_quasistatic_run_serial_equals_parallel():
+    # a whole run (flat relaxation, the mean in-plane force removed at every evaluation,
+    # FIRE at three depths) gives the same force curve with 1 and 2 threads: the fused forces
+    # and the fixed-chunk mean are both independent of the thread count, so the two runs
+    # are bitwise equal; 1e-12 leaves room for a future scatter term's reduction order
+    from mdfilm.scene import Scene
+    from mdfilm.simulation import Simulation
+
+    from hard_scenes import tiny
+
+    cfg = tiny(lc_over_a=2.5, R_over_lc=4.0, depth_over_lcurv=0.4, protocol={"n_depths": 3})
+    curves = []
+    for threads in (1, 2):
+        scene = Scene.from_config(cfg)
+        sim = Simulation(scene, system=scene.build_system(threads=threads), log=lambda s: None)
+        sim.run()
+        assert sim.system.threads == threads
+        curves.append(np.array([[r.force, r.volume, r.n_iter] for r in sim.records]))
+    assert np.abs(curves[0] - curves[1]).max() <= 1e-12 * np.abs(curves[0]).max()
