@@ -473,6 +473,46 @@ class FireResult:
     energy: float
 
 
+class FireSchedule:
+    """FIRE 2.0's adaptive step and mixing (Guenole et al., Comput. Mater. Sci. 175, 109584,
+    2020), shared by :class:`FIRE` and :class:`mdfilm.relax.PreconditionedFIRE`: they differ
+    only in the direction that drives the velocity.
+
+    After each step the minimiser calls :meth:`update` with the power ``P = F.v``; downhill
+    (P > 0) the step grows and the mixing fades after ``n_delay`` downhill steps; uphill the
+    step shrinks, the mixing resets, and the caller must apply the inertia correction (half a
+    step back) and zero the velocities. ``stalled`` is set after ``n_neg_max`` uphill steps in
+    a row: the caller gives up.
+    """
+
+    def __init__(self, m):
+        self.m = m  # the minimiser: dt0, dt_max, dt_min, n_delay, f_inc, f_dec, alpha0, ...
+        self.dt = m.dt0
+        self.alpha = m.alpha0
+        self.n_pos = 0
+        self.n_neg = 0
+        self.stalled = False
+
+    def update(self, p: float, it: int) -> bool:
+        """Adapt to the power ``p`` at iteration ``it``; True when the step went uphill."""
+        m = self.m
+        if p > 0.0:
+            self.n_pos += 1
+            self.n_neg = 0
+            if self.n_pos > m.n_delay:
+                self.dt = min(self.dt * m.f_inc, m.dt_max)
+                self.alpha *= m.f_alpha
+            return False
+        self.n_pos = 0
+        self.n_neg += 1
+        if self.n_neg > m.n_neg_max:
+            self.stalled = True
+        if it >= m.n_delay:
+            self.dt = max(self.dt * m.f_dec, m.dt_min)
+            self.alpha = m.alpha0
+        return True
+
+
 class FIRE:
     """FIRE 2.0 minimiser.
 
@@ -516,10 +556,7 @@ class FIRE:
         max_iter = self.max_iter if max_iter is None else int(max_iter)
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0  # state reset: the indenter moved (DESIGN: reset after each move)
-        dt = self.dt0
-        alpha = self.alpha0
-        n_pos = 0
-        n_neg = 0
+        sched = FireSchedule(self)
         energy = self.force_fn(pos, f)
         # the reductions (P, |v|, |F|) sum in a fixed number of chunks, whatever the thread
         # count, so a minimisation is bitwise the same serial and parallel
@@ -532,23 +569,13 @@ class FIRE:
             if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
                 self.total_iter += it
                 return FireResult(True, it, float(np.sqrt(fmax2)), energy)
-            if p > 0.0:
-                n_pos += 1
-                n_neg = 0
-                if n_pos > self.n_delay:
-                    dt = min(dt * self.f_inc, self.dt_max)
-                    alpha *= self.f_alpha
-            else:
-                n_pos = 0
-                n_neg += 1
-                if n_neg > self.n_neg_max:
+            if sched.update(p, it):
+                if sched.stalled:
                     break
-                if it >= self.n_delay:
-                    dt = max(dt * self.f_dec, self.dt_min)
-                    alpha = self.alpha0
-                _axpy(pos, vel, -0.5 * dt)  # inertia correction
+                _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
                 vel[:] = 0.0
                 p = v2 = 0.0
+            dt, alpha = sched.dt, sched.alpha
             # |v + dt/m F|^2 from the sums of the last stats pass: kick, mix and drift are then
             # one pass over the particles
             dtm = dt / self.mass

@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .integrate import FireResult, _axpy
+from .integrate import FireResult, FireSchedule, _axpy
 from .precondition import block_jacobi
 
 
@@ -100,8 +100,7 @@ class PreconditionedFIRE:
         max_iter = self.max_iter if max_iter is None else int(max_iter)
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0
-        dt, alpha = self.dt0, self.alpha0
-        n_pos = n_neg = 0
+        sched = FireSchedule(self)
         pinv = block_jacobi(self.system, pos)
         n_builds = self._n_builds()
         energy = self.force_fn(pos, f)
@@ -111,23 +110,12 @@ class PreconditionedFIRE:
             if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
                 self.total_iter += it
                 return FireResult(True, it, float(np.sqrt(fmax2)), energy)
-            if p > 0.0:
-                n_pos += 1
-                n_neg = 0
-                if n_pos > self.n_delay:
-                    dt = min(dt * self.f_inc, self.dt_max)
-                    alpha *= self.f_alpha
-            else:
-                n_pos = 0
-                n_neg += 1
-                if n_neg > self.n_neg_max:
+            if sched.update(p, it):
+                if sched.stalled:
                     break
-                if it >= self.n_delay:
-                    dt = max(dt * self.f_dec, self.dt_min)
-                    alpha = self.alpha0
-                _axpy(pos, vel, -0.5 * dt)
+                _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
                 vel[:] = 0.0
-            _md(pos, vel, f, pinv, dt, alpha, np.sqrt(d2))
+            _md(pos, vel, f, pinv, sched.dt, sched.alpha, np.sqrt(d2))
             energy = self.force_fn(pos, f)
             it += 1
             nb = self._n_builds()

@@ -116,9 +116,13 @@ def test_broken_run_stops_with_diagnosis_and_keeps_last_good_state():
     assert e.value.diagnostic is not None
 
 
-@pytest.mark.slow  # ~3 min
-def test_huge_slopes_fold_without_interpenetration():
-    cfg = tiny(lc_over_a=3.0, R_over_lc=3.5, depth_over_lcurv=3.0, gamma_over_Y=1e-4,
+@pytest.mark.slow  # ~4 min on one core
+def test_huge_slopes_fold_without_interpenetration_and_soften():
+    # depth 3 l_curv with tilted gravity and contact, on a film wide enough (R/l_c = 8) for
+    # regime III to give way: folds form, the sheet never passes through itself, and the
+    # force bends over onto the softening branch without jumps. (At R/l_c = 3.5 the curve
+    # never softens: the lattice liquid's shear pull on the retracting edge keeps it rising.)
+    cfg = tiny(lc_over_a=3.0, R_over_lc=8.0, depth_over_lcurv=3.0, gamma_over_Y=1e-4,
                indenter_over_a=3.0, physics={"gravity": "tilted", "contact": "on"},
                protocol={"n_depths": 24})
     closest = []
@@ -135,14 +139,23 @@ def test_huge_slopes_fold_without_interpenetration():
     F = assert_sane(sim, rising=False)
     rc = cfg.physics.contact_cutoff
     assert min(closest) >= 0.5 * rc, min(closest)
-    # no jumps: between consecutive (log-spaced) depths the local exponent d ln F / d ln delta
-    # stays within what the regimes allow (0 on the plateau ... 2 in regime II, with margin),
-    # and the force keeps rising (at R/l_c = 3.5 the lattice liquid's shear keeps it growing
-    # past 2 pi R gamma instead of softening to the plateau: that needs R >> l_c, issue 5)
     d = np.array([r.depth for r in sim.records])
+    lcurv = cfg.curvature_length / cfg.domain.spacing
+    assert d[-1] >= 2.99 * lcurv
+    # no jumps: between consecutive (log-spaced) depths the local exponent d ln F / d ln delta
+    # stays within what the regimes allow (0 on the plateau ... 2 in regime II, with margin)
     slope = np.diff(np.log(F)) / np.diff(np.log(d))
     assert (slope > -0.5).all() and (slope < 2.5).all(), slope
     assert (np.diff(F) > 0).all()
+    # softening: past l_curv the exponent falls from regime III's 1 (measured 1.1-1.3 at
+    # 0.3-1.6 l_curv) towards the plateau's 0 — below 0.8 over the last depth step (measured
+    # 0.55; the geometric model gives 0.1 there) and falling over the last three steps; the
+    # stiffness F/delta falls too. A curve that kept growing linearly (no softening) or
+    # jumped (a fold snapping through) fails here.
+    assert slope[-1] < 0.8, slope[-3:]
+    assert slope[-1] < slope[-2] < slope[-3], slope[-3:]
+    k = F / d
+    assert k[-1] < k[-2] < k[-3], k[-3:]
 
 
 def test_broken_run_through_the_cli_exits_1_and_keeps_the_last_good_state(tmp_path):

@@ -115,3 +115,32 @@ def test_fire_relaxed_film_strain_matches_linear_elasticity():
     strain = np.linalg.norm(d, axis=1).mean() - 1.0
     expected = (1 - 1 / 3) * 1.0 / youngs
     assert strain == pytest.approx(expected, rel=0.01), strain / expected
+
+
+def test_preconditioned_fire_reaches_the_same_minimum_as_fire(relaxed):
+    # The block-Jacobi preconditioner (protocol.preconditioner = "block_jacobi") changes only
+    # the path: from the same perturbed start both minimisers must stop on the true force
+    # criterion at the same state. A strain-free smooth film has one minimum near the start,
+    # so positions agree to ~ftol / (smallest stiffness ~ rho g) = 1e-9 / 0.1.
+    from mdfilm.relax import PreconditionedFIRE
+
+    lat, system, x0, _ = relaxed
+    rng = np.random.default_rng(11)
+    start = x0.copy()
+    start[:, 2] += 0.05 * rng.standard_normal(len(start))
+    out = []
+    for kind in ("fire", "block_jacobi"):
+        system.pos[:] = start
+        if kind == "fire":
+            m = FIRE(system.compute, system.pos, dt=0.02, dt_max=0.05, ftol=1e-9)
+        else:
+            m = PreconditionedFIRE(system.compute, system, system.pos, ftol=1e-9)
+        res = m.minimize()
+        assert res.converged and res.fmax < 1e-9, (kind, res)
+        out.append((system.pos.copy(), res.n_iter))
+    # up to the free uniform translation in x and y (nothing restrains it: the paths differ,
+    # so does the drift along that zero mode)
+    diff = out[0][0] - out[1][0]
+    diff[:, :2] -= diff[:, :2].mean(axis=0)
+    assert np.abs(diff).max() < 1e-7
+    system.pos[:] = x0
