@@ -27,7 +27,7 @@ def test_retracted_edge_is_pulled_harder_than_by_a_liquid(pull):
     # a liquid's pull falls as 2 pi gamma W = 2 pi gamma R (1 - x); the network's grows. Its
     # growth (pull(x) - pull(0)) matches the harmonic annulus 2 pi gamma R x (L^2+R^2)/(L^2-R^2)
     # within 15 % (the periodic square box is not a held circular rim: L is the radius of the
-    # box's area; measured 3-9 %).
+    # box's area; measured 4 % low: the pull is exactly linear in x, the problem being quadratic).
     p = pull.over_paper
     assert (np.diff(p) > 0).all()
     assert (pull.over_liquid[1:] > 1.04).all()
