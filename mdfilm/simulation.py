@@ -32,6 +32,12 @@ from .system import System
 #: Largest penetration of a particle into the probe (in units of max(R_i, a)) accepted for a
 #: predicted quasi-static move; beyond it the move is split in halves.
 MAX_PENETRATION = 0.2
+#: Longest single move of the probe in the quasi-static protocol, in units of its contact
+#: radius: a longer depth step is split (unrecorded intermediate relaxations). A sphere moved
+#: by more than its radius can land with film particles in its upper half, which the penalty
+#: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
+#: sphere, a late log-spaced step).
+MAX_MOVE = 0.5
 
 # Guards (docs/STABILITY.md): checked every GUARD_EVERY force evaluations / steps.
 GUARD_EVERY = 50
@@ -90,6 +96,8 @@ class Simulation:
         self.system = system if system is not None else scene.build_system()
         self.log = log or (lambda s: None)
         self.indenter = self.system.term("indenter")
+        n_sheet = int(self.system.is_sheet.sum())
+        self._hold_groups = 0 < n_sheet < len(self.system.pos)
         g = scene.gravity_term
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
@@ -157,15 +165,21 @@ class Simulation:
 
     # ------------------------------------------------------------------ protocol
     def forces(self, pos, out) -> float:
-        """The system's forces with their mean in-plane part removed.
+        """The system's forces with the mean in-plane force of the sheet and of the bath removed.
 
         A periodic bath has a free uniform translation in x and y that nothing in the model
         restrains (in the experiment the bath is held at infinity); left free, the film drifts
-        off the axis of a small indenter. Removing the mean in-plane force holds the centre of
-        mass fixed in x and y (a constraint, not a force: the indenter's own reaction and all
-        energies are untouched)."""
+        off the axis of a small indenter. And once the sheet is a steep cone round the probe,
+        sliding the whole film sideways relative to the bath is a second soft mode: at 2-2.5
+        l_curv the film slid off a 2a sphere (the force fell to 0) when only the total centre
+        of mass was held. So the sheet's and the bath's centres of mass are each held fixed in
+        x and y (constraints, not forces: at an axisymmetric state both removed means vanish;
+        the indenter's reaction and all energies are untouched)."""
         e = self.system.compute(pos, out)
-        self.system.remove_mean_xy(out)
+        if self._hold_groups:
+            self.system.remove_sheet_and_bath_mean_xy(out)
+        else:
+            self.system.remove_mean_xy(out)
         self._n_eval = getattr(self, "_n_eval", 0) + 1
         if self._n_eval % GUARD_EVERY == 0:
             self._guard_motion(pos, e, out)
@@ -284,15 +298,21 @@ class Simulation:
         predicted state still has a particle deeper than :data:`MAX_PENETRATION` inside the
         sphere, the move is split in halves, each relaxed (unrecorded)."""
         n_iter = 0
+        max_move = MAX_MOVE * self.indenter.radius
         while True:
             d0 = self.indenter.depth
             step = target - d0
+            if abs(step) > max_move:
+                # too far for one move: relax at an intermediate depth first (unrecorded)
+                part = max_move * np.sign(step)
+                n_iter += self._relax_to(fire, d0 + part, self._predict(part))
+                continue
             pred = self._predict(step)
             self.indenter.depth = target
-            if self._penetration(pred) <= MAX_PENETRATION * max(self.indenter.radius, 1.0) \
-                    or abs(step) < 1e-3:
+            ok = self._penetration(pred) <= MAX_PENETRATION * max(self.indenter.radius, 1.0)
+            self.indenter.depth = d0
+            if ok or abs(step) < 1e-3:
                 break
-            self.indenter.depth = d0  # too far in one move: relax half-way first
             n_iter += self._relax_to(fire, d0 + 0.5 * step, self._predict(0.5 * step))
         n_iter += self._relax_to(fire, target, pred)
         res = self._last_fire
@@ -309,6 +329,8 @@ class Simulation:
         return self.system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
 
     def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
+        """Relax at ``depth`` from the predicted state ``pred``; the state before (an
+        equilibrium at the probe's current depth) is kept for the next prediction."""
         self._prev_eq = (self.system.pos.copy(), self.indenter.depth)
         self.system.pos[:] = pred
         self.indenter.depth = depth
@@ -319,9 +341,15 @@ class Simulation:
         return res.n_iter
 
     def _penetration(self, pos: np.ndarray) -> float:
+        """How deep the deepest particle sits inside the probe (a); infinite when a particle
+        inside it is above its centre: the sphere has passed it, and the penalty would push
+        it up and out through the top."""
         ind = self.indenter
         d = pos - np.array([ind.cx, ind.cy, ind.cz])
         r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        inside = r < ind.radius
+        if (inside & (d[:, 2] > 0.0)).any():
+            return float("inf")
         return float(max(0.0, ind.radius - r.min()))
 
     # ------------------------------------------------------------------ dynamics

@@ -57,6 +57,42 @@ def _remove_mean_xy(out, sbuf):
     return mx, my
 
 
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _remove_group_mean_xy(out, group, inv_count, sbuf):
+    """``out[g, :2] -= mean(out[g, :2])`` separately for each group ``g`` (``group`` (N,) int8
+    labels, ``inv_count`` (G,) 1/size, 0 for an empty group) in ``len(sbuf)`` static chunks;
+    ``sbuf`` is (chunks, G, 2)."""
+    n = out.shape[0]
+    nchunk = sbuf.shape[0]
+    ng = sbuf.shape[1]
+    for c in prange(nchunk):
+        lo = (c * n) // nchunk
+        hi = ((c + 1) * n) // nchunk
+        for g in range(ng):
+            sbuf[c, g, 0] = 0.0
+            sbuf[c, g, 1] = 0.0
+        for i in range(lo, hi):
+            g = group[i]
+            sbuf[c, g, 0] += out[i, 0]
+            sbuf[c, g, 1] += out[i, 1]
+    m = np.zeros((ng, 2))
+    for c in range(nchunk):
+        for g in range(ng):
+            m[g, 0] += sbuf[c, g, 0]
+            m[g, 1] += sbuf[c, g, 1]
+    for g in range(ng):
+        m[g, 0] *= inv_count[g]
+        m[g, 1] *= inv_count[g]
+    for c in prange(nchunk):
+        lo = (c * n) // nchunk
+        hi = ((c + 1) * n) // nchunk
+        for i in range(lo, hi):
+            g = group[i]
+            out[i, 0] -= m[g, 0]
+            out[i, 1] -= m[g, 1]
+    return m
+
+
 @numba.njit(parallel=True, cache=True)
 def _zero_rows(buf, idx):
     """``buf[:, idx, :] = 0`` for a (nchunk, N, k) buffer."""
@@ -287,6 +323,23 @@ class System:
         if len(out) == 0:
             return 0.0, 0.0
         return _remove_mean_xy(out, sb)
+
+    def remove_sheet_and_bath_mean_xy(self, out: np.ndarray) -> np.ndarray:
+        """Subtract the mean in-plane force of the sheet from the sheet's particles and that
+        of the bath from the bath's, in place; returns the (2, 2) means removed (bath, sheet).
+
+        Holds both centres of mass fixed in x and y: the film cannot slide sideways off the
+        probe's axis (a rigid-body mode that nothing restrains once the sheet is a steep cone
+        round a small sphere), and the bath cannot drift. A constraint, as
+        :meth:`remove_mean_xy`: at an axisymmetric state both means vanish."""
+        _use_threads(self.threads)
+        g = getattr(self, "_groups", None)
+        if g is None:
+            labels = self.is_sheet.astype(np.int8)
+            counts = np.bincount(labels, minlength=2).astype(float)
+            inv = np.where(counts > 0, 1.0 / np.maximum(counts, 1.0), 0.0)
+            g = self._groups = (labels, inv, np.zeros((MEAN_CHUNKS, 2, 2)))
+        return _remove_group_mean_xy(out, g[0], g[1], g[2])
 
     def virial(self, pos: np.ndarray | None = None, terms: list[Term] | None = None,
                internal_only: bool = True) -> np.ndarray:
