@@ -116,6 +116,23 @@ def test_broken_run_stops_with_diagnosis_and_keeps_last_good_state():
     assert e.value.diagnostic is not None
 
 
+def test_depth_steps_longer_than_the_probe_do_not_pass_it():
+    # three depths to l_curv = 4 a on a 2a sphere: the last move (0.2 -> 4 a) is twice the
+    # probe's radius. Moved in one go, the sphere landed with the film's tip in its upper half
+    # and the penalty pushed the film up over it (force 0.89 -> -0.07: "slipped off or
+    # through"); the protocol now splits such moves into steps of half the radius and treats
+    # a particle past the probe's centre as penetrated.
+    cfg = tiny(lc_over_a=2.5, R_over_lc=4.0, depth_over_lcurv=1.0, indenter_over_a=2.0,
+               physics={"gravity": "tilted"}, protocol={"n_depths": 3})
+    sim = run(cfg)
+    F = assert_sane(sim)
+    assert np.diff([r.depth for r in sim.records])[-1] > 1.5 * sim.indenter.radius
+    # still on the regime III line (0.729 delta/l_curv x 2 pi R gamma within a factor 1.5)
+    s = cfg.scales
+    pred = theory.force_III(sim.records[-1].depth * cfg.domain.spacing, s)
+    assert 0.67 < F[-1] * sim.scene.units.force / pred < 1.5
+
+
 @pytest.mark.slow  # ~4 min on one core
 def test_huge_slopes_fold_without_interpenetration_and_soften():
     # depth 3 l_curv with tilted gravity and contact, on a film wide enough (R/l_c = 8) for
