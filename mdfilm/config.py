@@ -236,6 +236,7 @@ class Protocol:
     spacing_rule: str = "log"  #: "log" | "linear"
     unload: bool = False  #: also record the way back up
     speed: float | str = AUTO  #: indenter speed [a/tau] (dynamic mode), or "auto"
+    speed_ramp: bool = False  #: dynamic mode: beyond the first recorded depth, speed ~ depth
     relax_ftol: float = 1e-5  #: FIRE tolerance on the largest force [gamma a]
     relax_max_iter: int = 200_000  #: FIRE iteration cap per depth
     archimedes_tol: float = 1e-4  #: FIRE also requires |F - rho g V|/F below this
@@ -271,6 +272,7 @@ class Run:
 
     threads: int = 0  #: 0 = all cores
     preset: str = "standard"  #: "standard" | "draft" | "publication"
+    dtype: str = "float64"  #: floating-point precision; only "float64" (float32 is refused)
 
 
 TABLES: dict[str, type] = {
@@ -464,6 +466,25 @@ def _choice(*choices: str) -> Callable[[Any], Any]:
     return check
 
 
+def _dtype() -> Callable[[Any], Any]:
+    """Only float64. float32 is refused with the reason (docs/PERFORMANCE.md, "float32"): its
+    bond lengths resolve strains of ~6e-8 only, against the (1 - nu) gamma / Y ~ 1e-4..1e-5
+    pre-strain of a stiff sheet, so the stretch forces would carry 1e-4..1e-3 relative errors,
+    most of all in the stiff films where they matter."""
+    base = _choice("float64")
+
+    def check(v: Any) -> Any:
+        if v == "float32":
+            raise _Bad('"float64"', "float32 is not offered",
+                       "a float32 bond length resolves strains of ~6e-8 only, against the "
+                       "1e-4..1e-5 pre-strain of a stiff sheet: its stretch forces would be "
+                       "1e-4..1e-3 off (docs/PERFORMANCE.md)")
+        return base(v)
+
+    check.expected = base.expected
+    return check
+
+
 def _g(x: float) -> str:
     return f"{x:.4g}"
 
@@ -517,6 +538,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "spacing_rule": _choice("log", "linear"),
         "unload": _boolean(),
         "speed": _number("speed in reduced units a/tau", lo=0, auto=True),
+        "speed_ramp": _boolean(),
         "relax_ftol": _number("force tolerance in reduced units gamma a", lo=0),
         "relax_max_iter": _integer("iterations", lo=1),
         "archimedes_tol": _number("relative residual", lo=0),
@@ -542,6 +564,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "run": {
         "threads": _integer("0 = all cores", lo=0),
         "preset": _choice("standard", "draft", "publication"),
+        "dtype": _dtype(),
     },
 }
 
@@ -563,8 +586,9 @@ _check_tables_match()
 class Config:
     """A validated run configuration (build it with :func:`load_config`/:func:`parse_config`).
 
-    ``source`` (the file it came from) and ``warnings`` (computed at parse time) do not take
-    part in equality.
+    ``source`` (the file it came from), ``warnings`` (computed at parse time) and
+    ``preset_filled`` (the keys ``run.preset`` filled, :mod:`mdfilm.presets`) do not take part
+    in equality.
     """
 
     film: Film
@@ -578,6 +602,8 @@ class Config:
     run: Run = field(default_factory=Run)
     source: str | None = field(default=None, compare=False)
     warnings: tuple[str, ...] = field(default=(), compare=False)
+    #: ``((dotted key, value), ...)`` that ``run.preset`` filled (keys the config did not write)
+    preset_filled: tuple = field(default=(), compare=False)
 
     # -- serialisation --------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -605,6 +631,9 @@ class Config:
     def with_overrides(self, overrides: Mapping[str, Any]) -> "Config":
         """A new, re-validated config with dotted keys replaced, e.g. ``{"film.radius": 0.022}``."""
         d = self.to_dict()
+        for dotted, _ in self.preset_filled:  # left to the (possibly overridden) preset again
+            t, _, k = dotted.partition(".")
+            d[t].pop(k, None)
         for dotted, v in overrides.items():
             t, _, k = dotted.partition(".")
             if not k:
@@ -763,6 +792,7 @@ def parse_config(data: Mapping[str, Any], source: str | None = None) -> Config:
         raise ConfigError(None, data, "a mapping of tables",
                           problem=f"got a {type(data).__name__}", source=source or "<config>")
     _check_names(data, source)
+    data, filled = _fill_preset(data)
 
     missing = [f"{t}.{k}" for t, cls in TABLES.items() for k in _required(cls)
                if k not in data.get(t, {})]
@@ -787,9 +817,21 @@ def parse_config(data: Mapping[str, Any], source: str | None = None) -> Config:
                                   hint=b.hint, source=source) from None
         tables[t] = cls(**values)
 
-    cfg = Config(**tables, source=source)
+    cfg = Config(**tables, source=source, preset_filled=filled)
     warnings = _check_consistency(cfg)
     return dataclasses.replace(cfg, warnings=tuple(warnings))
+
+
+def _fill_preset(data: Mapping[str, Any]) -> tuple[Mapping[str, Any], tuple]:
+    """``run.preset`` fills the keys of its preset the config does not write
+    (:mod:`mdfilm.presets`); a bad preset value is left for its own check to report."""
+    from . import presets
+
+    run = data.get("run", {})
+    name = run.get("preset", presets.DEFAULT) if isinstance(run, Mapping) else presets.DEFAULT
+    if not isinstance(name, str) or name not in presets.PRESETS:
+        return data, ()
+    return presets.fill(data, name)
 
 
 def load_config(path: str | Path) -> Config:
@@ -940,9 +982,9 @@ def _check_consistency(cfg: Config) -> list[str]:
 
     # -- warnings: keys that the chosen mode ignores ------------------------------------
     if pr.mode == "quasistatic":
-        for k in ("speed", "record_every"):
+        for k in ("speed", "speed_ramp", "record_every"):
             v = getattr(pr, k)
-            if v != AUTO:
+            if v != AUTO and v is not False:
                 warn.append(f"protocol.{k} = {_fmt_value(v)}: ignored in quasistatic mode "
                             '(set protocol.mode = "dynamic" to use it)')
     return warn

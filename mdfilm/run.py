@@ -239,14 +239,30 @@ def _flatten(d: dict) -> dict:
     return {f"{t}.{k}": v for t, body in d.items() for k, v in body.items()}
 
 
+def _default_of(dotted: str):
+    """The documented default of a config key, or ``"<absent>"`` (required or unknown keys)."""
+    import dataclasses
+
+    from .config import TABLES
+
+    t, _, k = dotted.partition(".")
+    for f in dataclasses.fields(TABLES.get(t, ())) if t in TABLES else ():
+        if f.name == k and f.default is not dataclasses.MISSING:
+            return f.default
+    return "<absent>"
+
+
 def config_difference(stored: dict, current: dict,
                       ignored=RESUME_IGNORED_KEYS) -> tuple[str, Any, Any] | None:
-    """The first key (in file order) whose value differs: ``(key, stored, current)``."""
+    """The first key (in file order) whose value differs: ``(key, stored, current)``.
+
+    A key absent on one side counts as its documented default (a run directory written before
+    a key existed resumes, as long as the key is left at its default)."""
     a, b = _flatten(stored), _flatten(current)
     for k in list(b) + [k for k in a if k not in b]:
         if k in ignored:
             continue
-        va, vb = a.get(k, "<absent>"), b.get(k, "<absent>")
+        va, vb = a.get(k, _default_of(k)), b.get(k, _default_of(k))
         if type(va) is not type(vb) or va != vb:
             return k, va, vb
     return None
@@ -648,6 +664,10 @@ class _Run:
                f"{v['h5py']} (HDF5 {v['hdf5']}), on {platform.node()} pid {os.getpid()}")
         for w in cfg.warnings:
             L.warning(w)
+        from .presets import describe as _describe_preset
+
+        for ln in _describe_preset(cfg):
+            L.line(ln)
 
         # a few force evaluations: compiles (or loads) the kernels, times them, and makes
         # numba.threading_layer() valid (it is only defined after a parallel kernel ran)
@@ -728,8 +748,10 @@ class _Run:
                f"{cfg.output.trajectory_every} records; checkpoints every "
                f"{cfg.output.checkpoint_every:g} s")
         if p.mode == "dynamic":
-            L.line(f"  dynamics: speed {scene.speed():.4g} a/tau, damping {scene.damping():.4g}"
-                   f"/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
+            ramp = (f" (speed_ramp: x depth/{_fmt_m(sched[0])} beyond {_fmt_m(sched[0])})"
+                    if p.speed_ramp else "")
+            L.line(f"  dynamics: speed {scene.speed():.4g} a/tau{ramp}, damping "
+                   f"{scene.damping():.4g}/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
         else:
             L.line(f"  relaxation: FIRE to max force < {p.relax_ftol:g} gamma a "
                    f"(= {p.relax_ftol * units.force:.3g} N), at most {p.relax_max_iter} "
@@ -743,7 +765,10 @@ class _Run:
         # the wall-time estimate
         per_iter = t_force * 1.2
         if p.mode == "dynamic":
-            steps = scene.max_depth / max(scene.speed() * sim.dt, 1e-300)
+            travel = scene.max_depth
+            if p.speed_ramp and 0 < sim.schedule[0] < travel:  # the ramp's coordinate u(depth)
+                travel = sim.schedule[0] * (1.0 + np.log(travel / sim.schedule[0]))
+            steps = travel / max(scene.speed() * sim.dt, 1e-300)
             steps *= 2.0 if p.unload else 1.0
             iters = steps + ITERATIONS_PER_SIDE * max(lat.nx, lat.ny)
         else:

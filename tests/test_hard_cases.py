@@ -199,3 +199,19 @@ def test_broken_run_through_the_cli_exits_1_and_keeps_the_last_good_state(tmp_pa
     assert len(err) == 1 and "dt_safety" in err[0], res.stderr
     assert (out / "checkpoint.h5").exists()
     assert any(p.name.startswith("diagnostic") for p in out.iterdir())
+
+
+def test_float32_is_refused_with_the_reason_on_the_stiff_case():
+    # float32 is not offered (docs/PERFORMANCE.md): asked for on the stiff film, the config
+    # stops before anything runs, naming the key and why
+    from mdfilm.config import parse_config
+
+    d = tiny(gamma_over_Y=1e-5).to_dict()
+    d["run"]["dtype"] = "float32"
+    with pytest.raises(ConfigError) as e:
+        parse_config(d)
+    msg = str(e.value)
+    assert "run.dtype" in msg and "float32 is not offered" in msg and "strain" in msg
+    assert "\n" not in msg
+    d["run"]["dtype"] = "float64"
+    assert parse_config(d).run.dtype == "float64"
