@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .integrate import FIRE, Langevin
+from .neighbors import build_pairs
 from .relax import PreconditionedFIRE
 from .scene import Scene
 from .system import System
@@ -38,6 +39,10 @@ MAX_PENETRATION = 0.2
 #: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
 #: sphere, a late log-spaced step).
 MAX_MOVE = 0.5
+
+#: A record with two non-bonded sheet particles closer than this fraction of the contact
+#: cut-off stops the run (self-penetration); below half the cut-off it is warned about.
+SELF_CONTACT_STOP = 0.25
 
 # Guards (docs/STABILITY.md): checked every GUARD_EVERY force evaluations / steps.
 GUARD_EVERY = 50
@@ -326,7 +331,27 @@ class Simulation:
         rate = (self.system.pos - prev[0]) / last
         # extrapolate no further than the last step: the response is nonlinear (a tent,
         # wrinkles), and a long linear extrapolation lands far from the new equilibrium
-        return self.system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
+        pred = self.system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
+        if self.system.has("contact"):
+            # folds: extrapolating two layers of a fold can carry them through each other, and
+            # the contact repulsion K sin(pi r / r_c) vanishes at r = 0, so a pair predicted
+            # closer than r_c / 2 may never be pushed back. Then start from the last state.
+            rc = self.system.term("contact").cutoff
+            d_pred = self._closest_sheet_pair(pred)
+            if d_pred < 0.5 * rc and d_pred < self._closest_sheet_pair(self.system.pos):
+                return self.system.pos.copy()
+        return pred
+
+    def _closest_sheet_pair(self, pos: np.ndarray) -> float:
+        """Distance of the closest non-bonded pair of sheet particles within the contact
+        cut-off (a); inf when there is none."""
+        nl = self.system.term("contact").nlist
+        pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
+        if len(pairs) == 0:
+            return float("inf")
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
     def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
         """Relax at ``depth`` from the predicted state ``pred``; the state before (an
@@ -428,6 +453,24 @@ class Simulation:
                 and np.isfinite(self.system.pos).all()):
             raise self._stop(f"non-finite force or energy at depth {rec.depth:.4g} a: lower "
                              "the time step ([integrator] dt_safety) or refine the lattice")
+        if self.system.has("contact"):
+            # the sine repulsion K_c sin(pi r / r_c) has a finite barrier (K_c at r_c / 2) and
+            # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
+            rc = self.system.term("contact").cutoff
+            kc = self.system.term("contact").strength
+            d = self._closest_sheet_pair(self.system.pos)
+            if d < SELF_CONTACT_STOP * rc:
+                raise self._stop(
+                    f"self-penetration at depth {rec.depth:.4g} a: two sheet particles of a fold "
+                    f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
+                    f"through the contact barrier; raise [physics] contact_strength "
+                    f"(now {kc:g} gamma a)")
+            if d < 0.5 * rc and not getattr(self, "_warned_contact", False):
+                self._warned_contact = True
+                self.log(f"warning: at depth {rec.depth:.4g} a two sheet particles of a fold are "
+                         f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
+                         f"fold is pressed against the contact barrier; consider a larger "
+                         f"[physics] contact_strength (now {kc:g} gamma a)")
         loading = [r.force for r in self.records if r.phase == "load"]
         if rec.phase == "load" and loading and max(loading) > 0 and \
                 rec.force < 0.2 * max(loading):

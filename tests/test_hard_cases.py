@@ -139,8 +139,13 @@ def test_huge_slopes_fold_without_interpenetration_and_soften():
     # regime III to give way: folds form, the sheet never passes through itself, and the
     # force bends over onto the softening branch without jumps. (At R/l_c = 3.5 the curve
     # never softens: the lattice liquid's shear pull on the retracting edge keeps it rising.)
+    # the fold's layers press on each other with ~20 gamma a per particle at 3 l_curv: the
+    # default contact strength K_c = 20 gamma a (the sine repulsion's barrier) let them come
+    # within 0.20-0.24 a (r_c = a), which the self-penetration guard now stops; K_c = 100 holds
+    # them apart
     cfg = tiny(lc_over_a=3.0, R_over_lc=8.0, depth_over_lcurv=3.0, gamma_over_Y=1e-4,
-               indenter_over_a=3.0, physics={"gravity": "tilted", "contact": "on"},
+               indenter_over_a=3.0,
+               physics={"gravity": "tilted", "contact": "on", "contact_strength": 100.0},
                protocol={"n_depths": 24})
     closest = []
 
