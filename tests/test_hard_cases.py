@@ -36,7 +36,7 @@ def assert_sane(sim, rising=True):
     return F
 
 
-@pytest.mark.slow  # ~1-2 min: unit-mass FIRE needs sqrt(Y/gamma)-many iterations
+@pytest.mark.slow  # ~15 s (68 s before the secant predictor worked): FIRE needs sqrt(Y/gamma)-many iterations
 def test_stiff_film_gamma_over_Y_1e5():
     cfg = tiny(gamma_over_Y=1e-5, depth_over_lcurv=0.6)
     sim = run(cfg)
