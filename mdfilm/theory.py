@@ -335,6 +335,12 @@ def coeff_I_cutoff(s: Scales, spacing: float) -> float:
     With ``r_cut = l_b`` this equals ``s.coeff_I``.  (The paper's footnote points to Vella et
     al. 2017 for the full finite-probe correction; this is its leading logarithm only.)
 
+    Measured against the discrete model (docs/VALIDATION.md, "Regime I against the discrete
+    linear response"): this form is 2-8x too stiff on the lattice. At small depth a sphere
+    touches a single node, so its radius does not cut the logarithm, and with the bending
+    length unresolved the lattice cuts it at ~0.13 a, not at a. Use
+    :mod:`mdfilm.analysis.linear_response` for the discrete model's own regime-I stiffness.
+
     Parameters
     ----------
     s : Scales
