@@ -74,3 +74,23 @@ def test_quasistatic_run_serial_equals_parallel():
         assert sim.system.threads == threads
         curves.append(np.array([[r.force, r.volume, r.n_iter] for r in sim.records]))
     assert np.abs(curves[0] - curves[1]).max() <= 1e-12 * np.abs(curves[0]).max()
+
+
+def test_sheet_and_bath_mean_force_removal():
+    # the constraint the quasi-static protocol applies: the sheet's and the bath's mean
+    # in-plane forces are removed separately (z untouched), identically for 1 and 2 threads
+    lat = small_lattice(24, 7.0)
+    rng = np.random.default_rng(5)
+    f0 = rng.standard_normal((lat.n, 3))
+    out = []
+    for threads in (1, 2):
+        system = make_system(lat, [], lat.positions, threads=threads)
+        f = f0.copy()
+        means = system.remove_sheet_and_bath_mean_xy(f)
+        out.append(f)
+        sh = lat.is_sheet
+        for part, m in ((~sh, means[0]), (sh, means[1])):
+            assert np.abs(f[part, :2].mean(axis=0)).max() < 1e-15
+            np.testing.assert_allclose(m, f0[part, :2].mean(axis=0), rtol=1e-12)
+        assert np.array_equal(f[:, 2], f0[:, 2])
+    assert np.array_equal(out[0], out[1])
