@@ -301,19 +301,7 @@ def _memory_estimate(sim) -> tuple[float, float]:
             total += a.nbytes
 
     sys_ = sim.system
-    if hasattr(sys_, "memory_bytes"):  # the system's own count (arrays, terms, fused plans)
-        total += int(sys_.memory_bytes())
-    else:
-        for a in (sys_.pos, sys_.vel, sys_.force, getattr(sys_, "_fbuf", None),
-                  sys_.is_sheet):
-            add(a)
-        for t in sys_.terms:
-            for v in vars(t).values():
-                add(v)
-            nl = getattr(t, "nlist", None)
-            if nl is not None:
-                for v in vars(nl).values():
-                    add(v)
+    total += int(sys_.memory_bytes())  # its arrays, its terms', the fused plan
     lat = sim.scene.lattice
     for v in vars(lat).values():
         add(v)
