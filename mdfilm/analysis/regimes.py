@@ -242,6 +242,31 @@ def choose_window(depth, exponent, target: float, lo=None, hi=None, broaden: flo
     """
     d = np.asarray(depth, float)
     p = np.asarray(exponent, float)
+    use, inside, searched = _search_range(d, p, lo, hi, broaden, candidates)
+    idx = np.flatnonzero(use)
+    if len(idx) < min_points:
+        return None, _too_few_points(d, len(idx), searched, min_points)
+    if size is None:
+        size = _default_size(d[idx], int(inside.sum()), lo or hi, size_fraction)
+    size = max(min_points, int(size))
+    size = min(size, len(idx))
+    runs = _contiguous_runs(idx)
+    best = _best_placement(runs, p, target, size)
+    if best is None:
+        longest = max(len(r) for r in runs)
+        if longest < min_points:
+            return None, (f"no contiguous run of {min_points} usable points in the searched "
+                          "depth range")
+        return choose_window(d, p, target, lo, hi, broaden, min_points, tol, candidates,
+                             size=longest)
+    w, dev = best
+    return w, {"rms_deviation": dev, "exponent_ok": dev <= tol, "searched": searched,
+               "size": int(len(w))}
+
+
+def _search_range(d, p, lo, hi, broaden, candidates):
+    """The usable points in the widened range, those in the predicted one, and the widened
+    range ``[lo_b, hi_b]`` (None = open end)."""
     use = np.isfinite(d) & np.isfinite(p) & (d > 0)
     if candidates is not None:
         use &= np.asarray(candidates, bool)
@@ -256,52 +281,52 @@ def choose_window(depth, exponent, target: float, lo=None, hi=None, broaden: flo
         use &= d >= lo_b
     if hi_b is not None:
         use &= d <= hi_b
-    idx = np.flatnonzero(use)
-    searched = [lo_b, hi_b]
-    if len(idx) < min_points:
-        rng = (f"[{'-' if lo_b is None else f'{lo_b:.3g}'}, "
-               f"{'-' if hi_b is None else f'{hi_b:.3g}'}]")
-        fin = np.isfinite(d) & (d > 0)
-        span = (f"data span [{np.min(d[fin]):.3g}, {np.max(d[fin]):.3g}]" if fin.any()
-                else "no valid data")
-        return None, (f"{len(idx)} usable point(s) in the searched depth range {rng} "
-                      f"({span}); need at least {min_points}")
-    if size is None:
-        if lo or hi:
-            size = int(math.ceil(size_fraction * int(inside.sum())))
-        else:
-            # no predicted range: half a decade's worth of points
-            dd = d[idx]
-            span = math.log10(dd.max() / dd.min()) if dd.min() > 0 else 0.0
-            size = int(math.ceil(0.5 * len(idx) / span)) if span > 0 else len(idx)
-    size = max(min_points, int(size))
-    size = min(size, len(idx))
-    # contiguous runs of usable points (in index order)
+    return use, inside, [lo_b, hi_b]
+
+
+def _too_few_points(d, n_usable: int, searched, min_points: int) -> str:
+    lo_b, hi_b = searched
+    rng = (f"[{'-' if lo_b is None else f'{lo_b:.3g}'}, "
+           f"{'-' if hi_b is None else f'{hi_b:.3g}'}]")
+    fin = np.isfinite(d) & (d > 0)
+    span = (f"data span [{np.min(d[fin]):.3g}, {np.max(d[fin]):.3g}]" if fin.any()
+            else "no valid data")
+    return (f"{n_usable} usable point(s) in the searched depth range {rng} ({span}); need at "
+            f"least {min_points}")
+
+
+def _default_size(dd, n_inside: int, has_range, size_fraction: float) -> int:
+    """``size_fraction`` of the points inside the predicted range; without a predicted range,
+    half a decade's worth of the usable depths ``dd``."""
+    if has_range:
+        return int(math.ceil(size_fraction * n_inside))
+    span = math.log10(dd.max() / dd.min()) if dd.min() > 0 else 0.0
+    return int(math.ceil(0.5 * len(dd) / span)) if span > 0 else len(dd)
+
+
+def _contiguous_runs(idx):
+    """``idx`` (sorted indices) cut into runs of consecutive indices."""
     runs, start = [], 0
     for k in range(1, len(idx) + 1):
         if k == len(idx) or idx[k] != idx[k - 1] + 1:
             runs.append(idx[start:k])
             start = k
+    return runs
+
+
+def _best_placement(runs, p, target: float, size: int):
+    """(indices, rms deviation) of the ``size``-point window, within one run, whose exponents
+    ``p`` deviate least from ``target``; None if no run is that long."""
     best = None
     for run in runs:
-        m = len(run)
-        if m < size:
+        if len(run) < size:
             continue
         c = np.concatenate([[0.0], np.cumsum((p[run] - target) ** 2)])
         dev = np.sqrt((c[size:] - c[:-size]) / size)
         a = int(np.argmin(dev))
         if best is None or dev[a] < best[1]:
             best = (run[a:a + size], float(dev[a]))
-    if best is None:
-        longest = max(len(r) for r in runs)
-        if longest < min_points:
-            return None, (f"no contiguous run of {min_points} usable points in the searched "
-                          "depth range")
-        return choose_window(d, p, target, lo, hi, broaden, min_points, tol, candidates,
-                             size=longest)
-    w, dev = best
-    return w, {"rms_deviation": dev, "exponent_ok": dev <= tol, "searched": searched,
-               "size": int(len(w))}
+    return best
 
 
 def fit_power(depth, force, exponent: float):
@@ -498,23 +523,8 @@ def fit_delta_star(depth, force, upper: float | None = None, lower: float | None
                       f"{min_side} on each side of delta_*")
         return out
     x, y = d[idx], F[idx]
-    if guess is None:
-        p, _ = local_exponent(x, y)
-        cross = np.flatnonzero(np.isfinite(p) & (p >= 1.5))
-        guess = float(x[cross[0]]) if len(cross) else float(np.sqrt(x[0] * x[-1]))
-    u = x / guess
-    g0 = [float(np.median(np.log(y) - np.log(0.5 * (u + u * u)))), math.log(guess)]
-
-    def run(xx, yy):
-        try:
-            q, cov, success = _collapse_fit(xx, yy, g0)
-        except Exception:  # noqa: BLE001 - a failed fit is a reported reason, not a crash
-            return None
-        if not success or not np.all(np.isfinite(q)):
-            return None
-        return q, cov
-
-    base = run(x, y)
+    g0 = _collapse_start(x, y, guess)
+    base = _try_collapse(x, y, g0)
     if base is None:
         out.reason = "the collapse fit did not converge"
         return out
@@ -530,14 +540,7 @@ def fit_delta_star(depth, force, upper: float | None = None, lower: float | None
                       "collapse")
         out.extra["unreliable_value"] = ds
         return out
-    vals = [q[1]]
-    m = len(x)
-    for a, b in ((0, m - 1), (0, m - 2), (1, m), (2, m), (1, m - 1)):
-        if b - a >= 2 * min_side:
-            r = run(x[a:b], y[a:b])
-            if r is not None:
-                vals.append(r[0][1])
-    spread = float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+    spread = _collapse_spread(x, y, g0, q[1], min_side)
     fit_err = math.sqrt(cov[1, 1]) if np.isfinite(cov[1, 1]) and cov[1, 1] >= 0 else 0.0
     rel = math.sqrt(fit_err ** 2 + spread ** 2)
     out.value = ds
@@ -545,6 +548,47 @@ def fit_delta_star(depth, force, upper: float | None = None, lower: float | None
     out.window_spread = ds * spread
     out.uncertainty = ds * rel
     out.extra["F_star_uncertainty"] = Fs * (math.sqrt(cov[0, 0]) if cov[0, 0] >= 0 else 0.0)
+    _compare_delta_star(out, ds, rel, prediction, unit)
+    return out
+
+
+def _collapse_start(x, y, guess):
+    """Starting (ln F_*, ln delta_*) of the collapse fit; ``guess`` defaults to where the local
+    exponent first reaches 1.5 (else the middle of the range, in log)."""
+    if guess is None:
+        p, _ = local_exponent(x, y)
+        cross = np.flatnonzero(np.isfinite(p) & (p >= 1.5))
+        guess = float(x[cross[0]]) if len(cross) else float(np.sqrt(x[0] * x[-1]))
+    u = x / guess
+    return [float(np.median(np.log(y) - np.log(0.5 * (u + u * u)))), math.log(guess)]
+
+
+def _try_collapse(x, y, g0):
+    """``(q, cov)`` of :func:`_collapse_fit`, or None if it fails or does not converge."""
+    try:
+        q, cov, success = _collapse_fit(x, y, g0)
+    except Exception:  # noqa: BLE001 - a failed fit is a reported reason, not a crash
+        return None
+    if not success or not np.all(np.isfinite(q)):
+        return None
+    return q, cov
+
+
+def _collapse_spread(x, y, g0, ln_ds: float, min_side: int) -> float:
+    """Standard deviation of ln delta_* over the fit and its refits on the range trimmed by a
+    point or two at either end (those keeping ``2 min_side`` points)."""
+    vals = [ln_ds]
+    m = len(x)
+    for a, b in ((0, m - 1), (0, m - 2), (1, m), (2, m), (1, m - 1)):
+        if b - a >= 2 * min_side:
+            r = _try_collapse(x[a:b], y[a:b], g0)
+            if r is not None:
+                vals.append(r[0][1])
+    return float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0
+
+
+def _compare_delta_star(out: TransitionFit, ds: float, rel: float, prediction, unit) -> None:
+    """The measured ``delta_*`` against the predicted band and as the prefactor ``c``."""
     if prediction is not None:
         mid = math.sqrt(prediction[0] * prediction[1])
         out.ratio = ds / mid
@@ -557,7 +601,6 @@ def fit_delta_star(depth, force, upper: float | None = None, lower: float | None
         out.extra["prefactor_c"] = ds / unit
         out.extra["prefactor_c_uncertainty"] = ds / unit * rel
         out.extra["prefactor_c_predicted"] = [1.25, 1.6]
-    return out
 
 
 def crossing(name: str, fa: RegimeFit, fb: RegimeFit, prediction=None) -> TransitionFit:
@@ -635,57 +678,80 @@ def analyze_force_curve(depth, force, predictions: Predictions | None = None,
     order = np.argsort(d, kind="stable")
     d, F = d[order], F[order]
     p, pe = local_exponent(d, F, half_width)
-    regimes: dict[str, RegimeFit] = {}
     split = None
     if predictions is None and np.isfinite(p).any():
         split = int(np.nanargmax(p))
-    n = len(d)
+    regimes: dict[str, RegimeFit] = {}
     for reg in ("I", "II", "III", "IV"):
-        target = TARGET_EXPONENT[reg]
-        rng = predictions.range_of(reg) if predictions is not None else None
-        cand = None
-        if predictions is None and split is not None:
-            cand = np.zeros(n, bool)
-            if reg == "I":
-                cand[:split + 1] = True
-            elif reg == "II":
-                cand[:] = True
-            else:
-                cand[split:] = True
-        lo, hi = (rng if rng is not None else (None, None))
-        if predictions is not None and rng is None:
-            regimes[reg] = RegimeFit(regime=reg, exponent=target, unit=UNITS[reg],
-                                     reason="no predicted range for this regime")
-            continue
-        w, info = choose_window(d, p, target, lo, hi, broaden, min_points, tol, cand)
-        if w is None:
-            regimes[reg] = RegimeFit(regime=reg, exponent=target, unit=UNITS[reg],
-                                     reason=f"not spanned by the data: {info}")
-            continue
-        if info["rms_deviation"] > reject_tol:
-            regimes[reg] = RegimeFit(
-                regime=reg, exponent=target, unit=UNITS[reg],
-                reason=(f"not found: the best window [{d[w[0]]:.3g}, {d[w[-1]]:.3g}] has local "
-                        f"exponents {np.nanmean(p[w]):.2f} on average, "
-                        f"{info['rms_deviation']:.2f} rms from {target:g} (more than "
-                        f"{reject_tol:g})"))
-            regimes[reg].extra["best_window"] = [float(d[w[0]]), float(d[w[-1]])]
-            continue
-        fit = fit_regime(reg, d, F, p, w, predictions)
-        fit.exponent_ok = info["exponent_ok"]
-        fit.extra["rms_exponent_deviation"] = info["rms_deviation"]
-        fit.extra["searched_range"] = info["searched"]
-        if not info["exponent_ok"]:
-            fit.extra["warning"] = (f"no window with local exponents within {tol} of "
-                                    f"{target:g}: the best {info['size']} points deviate by "
-                                    f"{info['rms_deviation']:.2f} rms")
-        regimes[reg] = fit
+        if predictions is not None:
+            rng = predictions.range_of(reg)
+            if rng is None:
+                regimes[reg] = _absent(reg, "no predicted range for this regime")
+                continue
+            lo, hi = rng
+            cand = None
+        else:
+            lo = hi = None
+            cand = _split_candidates(reg, split, len(d))
+        w, info = choose_window(d, p, TARGET_EXPONENT[reg], lo, hi, broaden, min_points, tol,
+                                cand)
+        regimes[reg] = _regime_in_window(reg, d, F, p, w, info, predictions, tol, reject_tol)
     # the same window must not serve two regimes: regime III's window has to lie beyond
     # regime II's and IV's beyond III's, else the later one is rejected
     _order_check(regimes)
+    return RegimeAnalysis(depth=d, force=F, local_exponent=p, local_exponent_err=pe,
+                          regimes=regimes, transitions=_transitions(d, F, regimes, predictions))
 
-    transitions: dict[str, TransitionFit] = {}
-    pred = predictions
+
+def _absent(regime: str, reason: str) -> RegimeFit:
+    """A regime not measured, and why."""
+    return RegimeFit(regime=regime, exponent=TARGET_EXPONENT[regime], unit=UNITS[regime],
+                     reason=reason)
+
+
+def _split_candidates(regime: str, split, n: int):
+    """Without predictions, the points a regime is sought among: I up to the largest local
+    exponent (index ``split``), III and IV from it on, II anywhere; None if there is no split."""
+    if split is None:
+        return None
+    cand = np.zeros(n, bool)
+    if regime == "I":
+        cand[:split + 1] = True
+    elif regime == "II":
+        cand[:] = True
+    else:
+        cand[split:] = True
+    return cand
+
+
+def _regime_in_window(reg: str, d, F, p, w, info, predictions, tol: float,
+                      reject_tol: float) -> RegimeFit:
+    """The regime's fit on the window :func:`choose_window` chose (``w, info``), or its absence:
+    no window, or one whose exponents deviate by more than ``reject_tol``."""
+    target = TARGET_EXPONENT[reg]
+    if w is None:
+        return _absent(reg, f"not spanned by the data: {info}")
+    if info["rms_deviation"] > reject_tol:
+        fit = _absent(reg, f"not found: the best window [{d[w[0]]:.3g}, {d[w[-1]]:.3g}] has "
+                      f"local exponents {np.nanmean(p[w]):.2f} on average, "
+                      f"{info['rms_deviation']:.2f} rms from {target:g} (more than "
+                      f"{reject_tol:g})")
+        fit.extra["best_window"] = [float(d[w[0]]), float(d[w[-1]])]
+        return fit
+    fit = fit_regime(reg, d, F, p, w, predictions)
+    fit.exponent_ok = info["exponent_ok"]
+    fit.extra["rms_exponent_deviation"] = info["rms_deviation"]
+    fit.extra["searched_range"] = info["searched"]
+    if not info["exponent_ok"]:
+        fit.extra["warning"] = (f"no window with local exponents within {tol} of "
+                                f"{target:g}: the best {info['size']} points deviate by "
+                                f"{info['rms_deviation']:.2f} rms")
+    return fit
+
+
+def _transitions(d, F, regimes: dict, pred: Predictions | None) -> dict[str, TransitionFit]:
+    """delta_* by the collapse (on the data up to regime II's end), delta_** and delta_*** where
+    the neighbouring fits cross."""
     upper = None
     if regimes["II"].value is not None:
         upper = regimes["II"].window[1]
@@ -694,16 +760,16 @@ def analyze_force_curve(depth, force, predictions: Predictions | None = None,
     guess = None
     if pred is not None and pred.delta_star:
         guess = math.sqrt(pred.delta_star[0] * pred.delta_star[1])
-    transitions["delta_star"] = fit_delta_star(
-        d, F, upper=upper, guess=guess,
-        prediction=pred.delta_star if pred is not None else None,
-        unit=pred.delta_star_unit if pred is not None else None)
-    transitions["delta_2star"] = crossing("delta_2star", regimes["II"], regimes["III"],
-                                          pred.delta_2star if pred is not None else None)
-    transitions["delta_3star"] = crossing("delta_3star", regimes["III"], regimes["IV"],
-                                          pred.delta_3star if pred is not None else None)
-    return RegimeAnalysis(depth=d, force=F, local_exponent=p, local_exponent_err=pe,
-                          regimes=regimes, transitions=transitions)
+    return {
+        "delta_star": fit_delta_star(
+            d, F, upper=upper, guess=guess,
+            prediction=pred.delta_star if pred is not None else None,
+            unit=pred.delta_star_unit if pred is not None else None),
+        "delta_2star": crossing("delta_2star", regimes["II"], regimes["III"],
+                                pred.delta_2star if pred is not None else None),
+        "delta_3star": crossing("delta_3star", regimes["III"], regimes["IV"],
+                                pred.delta_3star if pred is not None else None),
+    }
 
 
 def _order_check(regimes: dict) -> None:
@@ -715,8 +781,7 @@ def _order_check(regimes: dict) -> None:
         if fb.window[1] <= fa.window[0]:
             fb_reason = (f"its best window [{fb.window[0]:.3g}, {fb.window[1]:.3g}] lies "
                          f"below regime {a}'s [{fa.window[0]:.3g}, {fa.window[1]:.3g}]")
-            regimes[b] = RegimeFit(regime=b, exponent=fb.exponent, unit=fb.unit,
-                                   reason=f"not resolved: {fb_reason}")
+            regimes[b] = _absent(b, f"not resolved: {fb_reason}")
 
 
 def _clean(obj):
