@@ -777,57 +777,111 @@ def solve_profile(delta_over_lcurv, *, r_eval=None, guess=None, max_iter=40) -> 
     d = float(delta_over_lcurv)
     if not (math.isfinite(d) and 0.0 < d <= DELTA_MAX):
         raise ValueError(f"delta_over_lcurv must lie in (0, {DELTA_MAX}]; got {delta_over_lcurv!r}")
-    theta, lnA = guess if guess is not None else _guess(d)
-    theta, lnA = float(theta), float(lnA)
-    x0 = _EPS_START / max(math.exp(theta), 1.0)
-    scale = min(d, 1.0)  # residuals in units of the profile's own size
-    atol = 1e-20 * scale
+    shoot = _MatchedShot(d, record=r_eval is None)
+    theta, lnA, shot = shoot.first(guess)
+    theta, lnA, shot = _newton(shoot, theta, lnA, shot, max_iter)
+    _, _, yi, yo, pin, pout = shot
 
-    def evaluate(th, la):
-        yi, pi_ = _inner(th, d, x0, atol, record=r_eval is None)
-        yo, po_ = _outer(la, atol, record=r_eval is None)
-        res = np.array([yi[0] - yo[0], yi[1] - yo[1]]) / scale
-        jac = np.array([[yi[2], -yo[2]], [yi[3], -yo[3]]]) / scale
+    A = math.exp(lnA)
+    q_g, q_s, q_v = _integrals_with_tail(yi, yo, A)
+    C = math.exp(theta)
+    hc = math.hypot(1.0, C)
+    if r_eval is None:
+        r, z = _step_points(pin, pout, d, A)
+    else:
+        r, z = _profile_at(np.asarray(r_eval, dtype=float), d, theta, lnA, shoot.x0)
+
+    return GeometricProfile(
+        delta=d, r=np.asarray(r, dtype=float), zeta=np.asarray(z, dtype=float),
+        slope0=C, log_slope0=theta, alpha=math.atan(C), complement_angle=math.atan2(1.0, C),
+        force=2.0 * math.pi * C / hc, volume=2.0 * math.pi * q_v,
+        u_gravity=math.pi * q_g, u_surface=2.0 * math.pi * q_s, retraction=q_s,
+        amplitude=A, iterations=shoot.count,
+    )
+
+
+class _MatchedShot:
+    """Shots of the inner and outer sides at one depth ``d`` (units l_curv), counted.
+
+    Calling it with ``(theta, ln A)`` gives ``(res, jac, yi, yo, inner_steps, outer_steps)``:
+    the mismatch of (zeta, zeta') at the matching point and its Jacobian, both in units of the
+    profile's own size, the two sides' end states and (with ``record``) their step points.
+    """
+
+    def __init__(self, d: float, record: bool):
+        self.d = d
+        self.record = record
+        self.scale = min(d, 1.0)  # residuals in units of the profile's own size
+        self.atol = 1e-20 * self.scale
+        self.x0 = None  # the inner start, set from the starting angle by start()
+        self.count = 0  # shots tried, failed ones included
+
+    def start(self, theta: float) -> None:
+        self.x0 = _EPS_START / max(math.exp(theta), 1.0)
+
+    def __call__(self, th: float, la: float):
+        self.count += 1
+        yi, pi_ = _inner(th, self.d, self.x0, self.atol, record=self.record)
+        yo, po_ = _outer(la, self.atol, record=self.record)
+        res = np.array([yi[0] - yo[0], yi[1] - yo[1]]) / self.scale
+        jac = np.array([[yi[2], -yo[2]], [yi[3], -yo[3]]]) / self.scale
         return res, jac, yi, yo, pi_, po_
 
-    n = 1
-    try:
-        res, jac, yi, yo, pin, pout = evaluate(theta, lnA)
-    except (FloatingPointError, OverflowError):
-        if guess is None:
-            raise
+    def first(self, guess):
+        """``(theta, ln A, shot)`` of the first shot, from ``guess`` or the table."""
+        theta, lnA = guess if guess is not None else _guess(self.d)
+        theta, lnA = float(theta), float(lnA)
+        self.start(theta)
+        try:
+            return theta, lnA, self(theta, lnA)
+        except (FloatingPointError, OverflowError):
+            if guess is None:
+                raise
         # A caller's guess too far off for the first shot: restart from the table.
-        theta, lnA = _guess(d)
-        x0 = _EPS_START / max(math.exp(theta), 1.0)
-        n += 1
-        res, jac, yi, yo, pin, pout = evaluate(theta, lnA)
+        theta, lnA = _guess(self.d)
+        self.start(theta)
+        return theta, lnA, self(theta, lnA)
+
+
+def _newton(shoot: _MatchedShot, theta: float, lnA: float, shot, max_iter: int):
+    """Newton on (theta, ln A) from a first shot until the step is below 1e-11; returns the
+    converged ``(theta, ln A)`` (the last, sub-1e-11 step included) and the last shot."""
     for _ in range(max_iter):
+        res, jac = shot[0], shot[1]
         step = np.linalg.solve(jac, -res)
         if np.max(np.abs(step)) < 1e-11:
             break
-        # Backtracking: a full step from a poor guess can send a trial shot into blow-up.
-        lam, nr = 1.0, float(np.linalg.norm(res))
-        while True:
-            try:
-                trial = evaluate(theta + lam * step[0], lnA + lam * step[1])
-                n += 1
-                r_new = trial[0]
-                if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < (1 - 1e-4 * lam) * nr:
-                    break
-            except (FloatingPointError, OverflowError, np.linalg.LinAlgError):
-                n += 1
-            lam *= 0.5
-            if lam < 1e-8:
-                raise RuntimeError(f"geometric model: line search failed at delta/l_curv = {d}")
+        lam, shot = _line_search(shoot, theta, lnA, step, res)
         theta += lam * step[0]
         lnA += lam * step[1]
-        res, jac, yi, yo, pin, pout = trial
     else:
-        raise RuntimeError(f"geometric model: Newton did not converge at delta/l_curv = {d}")
-    theta += step[0]  # the last (sub-1e-11) step, so the angle is as accurate as possible
-    lnA += step[1]
+        raise RuntimeError(f"geometric model: Newton did not converge at delta/l_curv = "
+                           f"{shoot.d}")
+    # the last (sub-1e-11) step, so the angle is as accurate as possible
+    return theta + step[0], lnA + step[1], shot
 
-    A = math.exp(lnA)
+
+def _line_search(shoot: _MatchedShot, theta: float, lnA: float, step, res):
+    """Backtracking: a full step from a poor guess can send a trial shot into blow-up. Returns
+    the accepted fraction of the step and its shot."""
+    lam, nr = 1.0, float(np.linalg.norm(res))
+    while True:
+        try:
+            trial = shoot(theta + lam * step[0], lnA + lam * step[1])
+            r_new = trial[0]
+            if np.all(np.isfinite(r_new)) and np.linalg.norm(r_new) < (1 - 1e-4 * lam) * nr:
+                return lam, trial
+        except (FloatingPointError, OverflowError, np.linalg.LinAlgError):
+            pass
+        lam *= 0.5
+        if lam < 1e-8:
+            raise RuntimeError(f"geometric model: line search failed at delta/l_curv = "
+                               f"{shoot.d}")
+
+
+def _integrals_with_tail(yi, yo, A: float):
+    """(int x zeta^2, int (sqrt(1 + zeta'^2) - 1), int x (-zeta)) over [0, inf): the two sides'
+    integrals and the Airy tail beyond x_max."""
     xm = _X_MAX
     ai, aip = _AI_XMAX, _AIP_XMAX
     # Airy tail beyond x_max (z = -A Ai): int x Ai^2 = (x^2 Ai^2 - x Ai'^2 + Ai Ai')/3,
@@ -838,27 +892,21 @@ def solve_profile(delta_over_lcurv, *, r_eval=None, guess=None, max_iter=40) -> 
     q_g = yi[4] - yo[4] + A * A * xai2
     q_s = yi[5] - yo[5] + 0.5 * A * A * aip2
     q_v = yi[6] - yo[6] - A * aip
+    return q_g, q_s, q_v
 
-    C = math.exp(theta)
-    hc = math.hypot(1.0, C)
-    if r_eval is None:
-        r_in = [math.exp(t) for t, _, _ in pin]
-        z_in = [f for _, f, _ in pin]
-        r_out = [t for t, _, _ in reversed(pout)]
-        z_out = [z for _, z, _ in reversed(pout)]
-        r_tail = np.linspace(xm, 2.0 * xm, 21)[1:]
-        r = np.concatenate([[0.0], r_in, r_out[1:], r_tail])
-        z = np.concatenate([[-d], z_in, z_out[1:], -A * airy(r_tail)[0]])
-    else:
-        r, z = _profile_at(np.asarray(r_eval, dtype=float), d, theta, lnA, x0)
 
-    return GeometricProfile(
-        delta=d, r=np.asarray(r, dtype=float), zeta=np.asarray(z, dtype=float),
-        slope0=C, log_slope0=theta, alpha=math.atan(C), complement_angle=math.atan2(1.0, C),
-        force=2.0 * math.pi * C / hc, volume=2.0 * math.pi * q_v,
-        u_gravity=math.pi * q_g, u_surface=2.0 * math.pi * q_s, retraction=q_s,
-        amplitude=A, iterations=n,
-    )
+def _step_points(pin, pout, d: float, A: float):
+    """The profile (r, zeta) at the solver's step points of both sides (inner in u = ln r,
+    outer from x_max in) and 20 points of the Airy tail out to 2 x_max."""
+    xm = _X_MAX
+    r_in = [math.exp(t) for t, _, _ in pin]
+    z_in = [f for _, f, _ in pin]
+    r_out = [t for t, _, _ in reversed(pout)]
+    z_out = [z for _, z, _ in reversed(pout)]
+    r_tail = np.linspace(xm, 2.0 * xm, 21)[1:]
+    r = np.concatenate([[0.0], r_in, r_out[1:], r_tail])
+    z = np.concatenate([[-d], z_in, z_out[1:], -A * airy(r_tail)[0]])
+    return r, z
 
 
 def _profile_at(r, d, theta, lnA, x0):
