@@ -33,8 +33,6 @@ UNITS = {
 }
 
 
-
-
 def depth_schedule(cfg) -> np.ndarray:
     """The config's recorded depths (m), as the scene schedules them.
 
@@ -76,90 +74,123 @@ def _fmt(x, unit="") -> str:
     return f"{x:.4g} {unit}".rstrip()
 
 
+class _Table:
+    """Rows of (name, value, note) under section titles, printed in aligned columns."""
+
+    def __init__(self):
+        self.rows: list[tuple[str, str, str]] = []
+
+    def section(self, title: str) -> None:
+        self.rows.append(("", "", ""))
+        self.rows.append((title, "", ""))
+
+    def row(self, name: str, value: str, note: str = "") -> None:
+        self.rows.append(("  " + name, value, note))
+
+    def lines(self) -> list[str]:
+        w0 = max(len(r[0]) for r in self.rows)
+        w1 = max(len(r[1]) for r in self.rows)
+        out = []
+        for a, b, c in self.rows:
+            if not a and not b:
+                out.append("")
+            elif not b and not c:
+                out.append(a)
+            else:
+                out.append(f"{a:<{w0}}  {b:<{w1}}  {c}".rstrip())
+        return out
+
+
 def theory_table(cfg, rec: dict) -> str:
     """A readable table of the predictions (SI units named)."""
+    t = _Table()
+    _film_rows(t, cfg)
+    _scale_rows(t, cfg.scales)
+    _regime_rows(t, cfg.scales, rec)
+    _transition_rows(t, cfg.scales)
+    depths = np.asarray(rec["geometric_model"]["depth"], float)
+    if len(depths):
+        _depth_range_rows(t, cfg.scales, depths, rec["depths_note"])
+        _geometric_rows(t, rec["geometric_model"])
+    head = f"mdfilm theory: {cfg.source or 'config'} (Ripp et al. 2020; SI units)"
+    return "\n".join([head] + t.lines() + [f"warning: {w}" for w in cfg.warnings])
+
+
+def _film_rows(t: _Table, cfg) -> None:
+    s, f, q, ind = cfg.scales, cfg.film, cfg.liquid, cfg.indenter
+    t.section("film and bath")
+    t.row("film radius R", _fmt(f.radius, "m"))
+    t.row("thickness t", _fmt(f.thickness, "m"))
+    t.row("Young's modulus E", _fmt(f.youngs_modulus, "Pa"))
+    t.row("stretching modulus Y = E t", _fmt(s.Y, "N/m"))
+    t.row("bending modulus B", _fmt(s.B, "J"), f"nu = {f.poisson_ratio:.4g}")
+    t.row("surface tension gamma", _fmt(q.surface_tension, "N/m"))
+    t.row("rho g", _fmt(s.rho_g, "N/m^3"),
+          f"rho = {q.density:.4g} kg/m^3, g = {q.gravity:.4g} m/s^2")
+    t.row("indenter radius", _fmt(ind.radius, "m"), f"max depth {ind.depth:.4g} m")
+
+
+def _scale_rows(t: _Table, s) -> None:
+    t.section("scales")
+    t.row("capillary length l_c", _fmt(s.capillary_length, "m"), "sqrt(gamma / rho g)")
+    t.row("curvature length l_curv", _fmt(s.curvature_length, "m"), "l_c^(2/3) R^(1/3)")
+    t.row("bending length l_b", _fmt(s.bending_length, "m"), "sqrt(B / gamma)")
+    t.row("bendability eps", _fmt(s.bendability), "B rho g / gamma^2 (theory needs << 1)")
+    t.row("gamma / Y", _fmt(s.gamma_over_Y), "(theory needs << 1)")
+    t.row("R / l_c", _fmt(s.R_over_lc), "(theory needs >> 1)")
+
+
+def _regime_rows(t: _Table, s, rec: dict) -> None:
+    t.section("force regimes")
+    t.row("I    F/delta", _fmt(s.coeff_I, "N/m"), "4 pi gamma / ln(1/eps)")
+    t.row("I    F/delta, lattice cut-off", _fmt(rec["coeff_I_cutoff"], "N/m"),
+          "4 pi gamma / (2 ln(l_c / max(l_b, a, R_i)))")
+    t.row("II   F/delta^2 at delta~ = 6", _fmt(rec["coeff_II_at_delta_tilde_6"], "N/m^2"),
+          "2.26 sqrt(Y rho g / ln delta~)")
+    t.row("III  F/delta", _fmt(s.coeff_III, "N/m"), "4.58 (gamma R)^(2/3) (rho g)^(1/3)")
+    t.row("IV   plateau F", _fmt(s.plateau_IV, "N"), "2 pi R gamma")
+
+
+def _transition_rows(t: _Table, s) -> None:
+    t.section("transitions")
+    t.row("delta_*   (I -> II)", f"{s.delta_star[0]:.4g} .. {s.delta_star[1]:.4g} m",
+          "(1.25 .. 1.6) gamma / sqrt(Y rho g)")
+    t.row("delta_**  (II -> III)", _fmt(s.delta_2star, "m"),
+          "2.63 R^(2/3) l_c^(1/3) sqrt((gamma/Y) ln(R/l_c))")
+    t.row("delta_*** (III -> IV)", _fmt(s.delta_3star, "m"), "1.37 l_curv")
+
+
+def _depth_range_rows(t: _Table, s, d: np.ndarray, depths_note: str) -> None:
     from mdfilm import theory
 
-    s = cfg.scales
-    f, q, ind = cfg.film, cfg.liquid, cfg.indenter
-    rows: list[tuple[str, str, str]] = []
+    dmin, dmax = float(d.min()), float(d.max())
+    t.section("this config's depth range")
+    t.row("depths", f"{dmin:.4g} .. {dmax:.4g} m", depths_note.split(" (")[0])
+    t.row("delta~ = (delta/l_c) sqrt(Y/gamma)",
+          f"{theory.delta_tilde(dmin, s):.3g} .. {theory.delta_tilde(dmax, s):.3g}")
+    t.row("delta / l_curv", f"{dmin / s.curvature_length:.3g} .. "
+          f"{dmax / s.curvature_length:.3g}")
+    t.row("regimes reached", ", ".join(_regimes_reached(s, dmin, dmax)) or "none")
 
-    def sec(title):
-        rows.append(("", "", ""))
-        rows.append((title, "", ""))
 
-    def row(name, value, note=""):
-        rows.append(("  " + name, value, note))
+def _regimes_reached(s, dmin: float, dmax: float) -> list[str]:
+    """The regimes whose predicted ranges overlap [dmin, dmax]."""
+    d2 = s.delta_2star if math.isfinite(s.delta_2star) else None  # NaN when R < l_c
+    bounds = [(None, s.delta_star[0], "I"), (s.delta_star[1], d2, "II"),
+              (d2, s.delta_3star, "III"), (s.delta_3star, None, "IV")]
+    return [name for lo, hi, name in bounds
+            if (lo is None or dmax > lo) and (hi is None or dmin < hi)]
 
-    sec("film and bath")
-    row("film radius R", _fmt(f.radius, "m"))
-    row("thickness t", _fmt(f.thickness, "m"))
-    row("Young's modulus E", _fmt(f.youngs_modulus, "Pa"))
-    row("stretching modulus Y = E t", _fmt(s.Y, "N/m"))
-    row("bending modulus B", _fmt(s.B, "J"), f"nu = {f.poisson_ratio:.4g}")
-    row("surface tension gamma", _fmt(q.surface_tension, "N/m"))
-    row("rho g", _fmt(s.rho_g, "N/m^3"), f"rho = {q.density:.4g} kg/m^3, g = {q.gravity:.4g} m/s^2")
-    row("indenter radius", _fmt(ind.radius, "m"), f"max depth {ind.depth:.4g} m")
-    sec("scales")
-    row("capillary length l_c", _fmt(s.capillary_length, "m"), "sqrt(gamma / rho g)")
-    row("curvature length l_curv", _fmt(s.curvature_length, "m"), "l_c^(2/3) R^(1/3)")
-    row("bending length l_b", _fmt(s.bending_length, "m"), "sqrt(B / gamma)")
-    row("bendability eps", _fmt(s.bendability), "B rho g / gamma^2 (theory needs << 1)")
-    row("gamma / Y", _fmt(s.gamma_over_Y), "(theory needs << 1)")
-    row("R / l_c", _fmt(s.R_over_lc), "(theory needs >> 1)")
-    sec("force regimes")
-    row("I    F/delta", _fmt(s.coeff_I, "N/m"), "4 pi gamma / ln(1/eps)")
-    row("I    F/delta, lattice cut-off", _fmt(rec["coeff_I_cutoff"], "N/m"),
-        "4 pi gamma / (2 ln(l_c / max(l_b, a, R_i)))")
-    row("II   F/delta^2 at delta~ = 6", _fmt(rec["coeff_II_at_delta_tilde_6"], "N/m^2"),
-        "2.26 sqrt(Y rho g / ln delta~)")
-    row("III  F/delta", _fmt(s.coeff_III, "N/m"), "4.58 (gamma R)^(2/3) (rho g)^(1/3)")
-    row("IV   plateau F", _fmt(s.plateau_IV, "N"), "2 pi R gamma")
-    sec("transitions")
-    row("delta_*   (I -> II)", f"{s.delta_star[0]:.4g} .. {s.delta_star[1]:.4g} m",
-        "(1.25 .. 1.6) gamma / sqrt(Y rho g)")
-    row("delta_**  (II -> III)", _fmt(s.delta_2star, "m"),
-        "2.63 R^(2/3) l_c^(1/3) sqrt((gamma/Y) ln(R/l_c))")
-    row("delta_*** (III -> IV)", _fmt(s.delta_3star, "m"), "1.37 l_curv")
-    gm = rec["geometric_model"]
+
+def _geometric_rows(t: _Table, gm: dict) -> None:
+    """The geometric model at (at most) 8 of the config's depths, spread evenly."""
     d = np.asarray(gm["depth"], float)
-    if len(d):
-        dmin, dmax = float(d.min()), float(d.max())
-        sec("this config's depth range")
-        row("depths", f"{dmin:.4g} .. {dmax:.4g} m", rec["depths_note"].split(" (")[0])
-        row("delta~ = (delta/l_c) sqrt(Y/gamma)",
-            f"{theory.delta_tilde(dmin, s):.3g} .. {theory.delta_tilde(dmax, s):.3g}")
-        row("delta / l_curv", f"{dmin / s.curvature_length:.3g} .. "
-            f"{dmax / s.curvature_length:.3g}")
-        spans = []
-        d2 = s.delta_2star if math.isfinite(s.delta_2star) else None  # NaN when R < l_c
-        bounds = [(None, s.delta_star[0], "I"), (s.delta_star[1], d2, "II"),
-                  (d2, s.delta_3star, "III"), (s.delta_3star, None, "IV")]
-        for lo, hi, name in bounds:
-            if (lo is None or dmax > lo) and (hi is None or dmin < hi):
-                spans.append(name)
-        row("regimes reached", ", ".join(spans) or "none")
-        sec("geometric model (SI)")
-        rows.append(("  depth (m)", "force (N)", "volume (m^3)   U_gravity (J)   U_surface (J)"))
-        pick = np.unique(np.linspace(0, len(d) - 1, min(8, len(d))).round().astype(int))
-        for k in pick:
-            rows.append((f"  {d[k]:.4g}", f"{gm['force'][k]:.4g}",
-                         f"{gm['volume'][k]:<14.4g} {gm['u_gravity'][k]:<15.4g} "
-                         f"{gm['u_surface'][k]:.4g}"))
-    w0 = max(len(r[0]) for r in rows)
-    w1 = max(len(r[1]) for r in rows)
-    head = f"mdfilm theory: {cfg.source or 'config'} (Ripp et al. 2020; SI units)"
-    lines = [head]
-    for a, b, c in rows:
-        if not a and not b:
-            lines.append("")
-        elif not b and not c:
-            lines.append(a)
-        else:
-            lines.append(f"{a:<{w0}}  {b:<{w1}}  {c}".rstrip())
-    for w in cfg.warnings:
-        lines.append(f"warning: {w}")
-    return "\n".join(lines)
+    t.section("geometric model (SI)")
+    t.row("depth (m)", "force (N)", "volume (m^3)   U_gravity (J)   U_surface (J)")
+    pick = np.unique(np.linspace(0, len(d) - 1, min(8, len(d))).round().astype(int))
+    for k in pick:
+        t.row(f"{d[k]:.4g}", f"{gm['force'][k]:.4g}",
+              f"{gm['volume'][k]:<14.4g} {gm['u_gravity'][k]:<15.4g} {gm['u_surface'][k]:.4g}")
 
 
 @click.command("theory")
