@@ -243,91 +243,116 @@ def load_sweep(path_or_data, out=None, source: str | None = None) -> Sweep:
     ``out`` overrides ``[sweep] out``. Raises :class:`SweepError` (one line) on any problem,
     before anything runs; every scene's config is validated.
     """
-    if isinstance(path_or_data, Mapping):
-        data = dict(path_or_data)
-        root = Path.cwd()
-        path = None
-        src = source or "<sweep>"
-    else:
-        path = Path(path_or_data)
-        src = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as e:
-            raise SweepError(f"{src}: cannot read the sweep file ({e.strerror or e})") from None
-        except UnicodeDecodeError:
-            raise SweepError(f"{src}: not UTF-8 text") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise SweepError(f"{src}: not valid TOML: {e}") from None
-        root = path.resolve().parent
+    data, root, path, src = _read_sweep_file(path_or_data, source)
     for k in data:
         if k not in TOP_LEVEL:
             raise SweepError(f"{src}: unknown top-level key or table {k!r} (expected "
                              f"{', '.join('[' + t + ']' for t in TOP_LEVEL[:-1])}, [[scene]])")
-    sw = data.get("sweep", {})
-    if not isinstance(sw, Mapping):
-        raise SweepError(f"{src}: sweep = {_fmt_value(sw)}: expected a table [sweep]")
+    sw = _table(data, "sweep", "a table [sweep]", src)
     for k in sw:
         if k not in SWEEP_KEYS:
             raise SweepError(f"{src}: sweep.{k}: unknown key (expected one of "
                              f"{', '.join(SWEEP_KEYS)})")
-
-    def int_key(k, lo):
-        v = sw.get(k)
-        if v is None:
-            return None
-        if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-            raise SweepError(f"{src}: sweep.{k} = {_fmt_value(v)}: expected an integer >= {lo}")
-        return int(v)
-
-    def bool_key(k, default):
-        v = sw.get(k, default)
-        if not isinstance(v, bool):
-            raise SweepError(f"{src}: sweep.{k} = {_fmt_value(v)}: expected true or false")
-        return v
-
-    workers = int_key("workers", 0)
-    threads = int_key("threads", 0)
-    analyze = bool_key("analyze", True)
-    pictures = bool_key("pictures", False)
+    workers = _int_option(sw, "workers", 0, src)
+    threads = _int_option(sw, "threads", 0, src)
+    analyze = _bool_option(sw, "analyze", True, src)
+    pictures = _bool_option(sw, "pictures", False, src)
     name = sw.get("name", path.stem if path else "sweep")
     if not isinstance(name, str):
         raise SweepError(f"{src}: sweep.name = {_fmt_value(name)}: expected a string")
+    out_dir = _out_dir(sw, out, root, path, src)
+    base = _load_base(data, root, src)
+    common = _dotted_table(data, "overrides", "a table [overrides] of dotted config keys", src)
+    grid = _grid(data, src)
+    scenes, all_keys = _scenes(base, common, grid, _listed_scenes(data, grid, src), src)
+    return Sweep(path=path, name=name, base=base, scenes=scenes, out=out_dir, workers=workers,
+                 threads=threads, analyze=analyze, pictures=pictures, swept_keys=all_keys)
+
+
+def _read_sweep_file(path_or_data, source: str | None):
+    """``(data, root, path, src)``: the parsed sweep, the directory its relative paths start
+    from, its path (None for a mapping) and its name in messages."""
+    if isinstance(path_or_data, Mapping):
+        return dict(path_or_data), Path.cwd(), None, source or "<sweep>"
+    path = Path(path_or_data)
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise SweepError(f"{src}: cannot read the sweep file ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise SweepError(f"{src}: not UTF-8 text") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SweepError(f"{src}: not valid TOML: {e}") from None
+    return data, path.resolve().parent, path, src
+
+
+def _table(data: Mapping, key: str, expected: str, src: str) -> Mapping:
+    """``data[key]`` (default empty), which must be a table."""
+    t = data.get(key, {})
+    if not isinstance(t, Mapping):
+        raise SweepError(f"{src}: {key} = {_fmt_value(t)}: expected {expected}")
+    return t
+
+
+def _dotted_table(data: Mapping, key: str, expected: str, src: str,
+                  check_value: Callable[[str, Any], None] | None = None) -> dict:
+    """The table ``data[key]`` flattened to dotted config keys, each key checked (then its
+    value, by ``check_value``)."""
+    flat = _flatten(_table(data, key, expected, src))
+    for k, v in flat.items():
+        _check_key(k, f"[{key}]", src)
+        if check_value is not None:
+            check_value(k, v)
+    return flat
+
+
+def _int_option(sw: Mapping, key: str, lo: int, src: str) -> int | None:
+    v = sw.get(key)
+    if v is None:
+        return None
+    if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+        raise SweepError(f"{src}: sweep.{key} = {_fmt_value(v)}: expected an integer >= {lo}")
+    return int(v)
+
+
+def _bool_option(sw: Mapping, key: str, default: bool, src: str) -> bool:
+    v = sw.get(key, default)
+    if not isinstance(v, bool):
+        raise SweepError(f"{src}: sweep.{key} = {_fmt_value(v)}: expected true or false")
+    return v
+
+
+def _out_dir(sw: Mapping, out, root: Path, path: Path | None, src: str) -> Path:
+    """The output directory: ``out``, else ``sweep.out`` (relative to the sweep file), else
+    ``<stem>_sweep`` beside it."""
     if out is not None:
-        out_dir = Path(out)
-    elif "out" in sw:
+        return Path(out)
+    if "out" in sw:
         if not isinstance(sw["out"], str) or not sw["out"]:
             raise SweepError(f"{src}: sweep.out = {_fmt_value(sw['out'])}: expected a directory "
                              "path")
-        out_dir = Path(sw["out"]) if os.path.isabs(sw["out"]) else root / sw["out"]
-    else:
-        out_dir = root / f"{path.stem if path else 'sweep'}_sweep"
+        return Path(sw["out"]) if os.path.isabs(sw["out"]) else root / sw["out"]
+    return root / f"{path.stem if path else 'sweep'}_sweep"
 
-    base = _load_base(data, root, src)
 
-    common = data.get("overrides", {})
-    if not isinstance(common, Mapping):
-        raise SweepError(f"{src}: overrides = {_fmt_value(common)}: expected a table "
-                         "[overrides] of dotted config keys")
-    common = _flatten(common)
-    for k in common:
-        _check_key(k, "[overrides]", src)
-
-    grid = data.get("grid", {})
-    if not isinstance(grid, Mapping):
-        raise SweepError(f"{src}: grid = {_fmt_value(grid)}: expected a table [grid] of dotted "
-                         "config keys and arrays of values")
-    grid = _flatten(grid)
-    for k, vals in grid.items():
-        _check_key(k, "[grid]", src)
+def _grid(data: Mapping, src: str) -> dict:
+    """``[grid]``: dotted key -> non-empty array of distinct values."""
+    def check_values(k, vals):
         if not isinstance(vals, list) or not vals:
             raise SweepError(f"{src}: grid.{k!r} = {_fmt_value(vals)}: expected a non-empty "
                              "array of values")
         if len(set(map(repr, vals))) != len(vals):
             raise SweepError(f"{src}: grid.{k!r} = {_fmt_value(vals)}: repeated values")
 
+    return _dotted_table(data, "grid", "a table [grid] of dotted config keys and arrays of "
+                         "values", src, check_values)
+
+
+def _listed_scenes(data: Mapping, grid: dict, src: str) -> list:
+    """``[[scene]]`` as (name or None, dotted overrides); the base alone if there are none."""
     listed = data.get("scene", [])
     if isinstance(listed, Mapping):
         listed = [listed]
@@ -347,9 +372,12 @@ def load_sweep(path_or_data, out=None, source: str | None = None) -> Sweep:
                 raise SweepError(f"{src}: scene[{i}] key {k!r} is also a [grid] key: a value "
                                  "can be swept one way only")
         scene_over.append((nm, flat))
-    if not scene_over:
-        scene_over = [(None, {})]
+    return scene_over or [(None, {})]
 
+
+def _scenes(base: Config, common: dict, grid: dict, scene_over: list, src: str):
+    """The listed scenes crossed with the grid points, each named and its config validated;
+    also every swept key (grid keys first)."""
     gkeys = list(grid)
     combos = list(itertools.product(*[grid[k] for k in gkeys])) if gkeys else [()]
     all_keys = list(dict.fromkeys(gkeys + [k for _, o in scene_over for k in o]))
@@ -375,8 +403,7 @@ def load_sweep(path_or_data, out=None, source: str | None = None) -> Sweep:
                              "overrides")
         seen[sname] = len(scenes)
         scenes.append(SceneSpec(name=sname, overrides=ov, config=cfg, index=len(scenes)))
-    return Sweep(path=path, name=name, base=base, scenes=scenes, out=out_dir, workers=workers,
-                 threads=threads, analyze=analyze, pictures=pictures, swept_keys=all_keys)
+    return scenes, all_keys
 
 
 # ---------------------------------------------------------------------------------------------
@@ -520,6 +547,16 @@ def _default_workers(n_todo: int) -> int:
     return max(1, min(n_todo, os.cpu_count() or 1))
 
 
+def _executor(scheduler: str | None, workers: int | None, n_todo: int):
+    """``(executor, n_workers)``: the Dask cluster at ``scheduler``, else ``workers`` local
+    processes (default one per core, at most one per scene to run)."""
+    if scheduler:
+        executor = _DaskExecutor(scheduler)
+        return executor, executor.n_workers or 1
+    n_workers = _default_workers(n_todo) if workers is None else workers
+    return _LocalExecutor(n_workers), n_workers
+
+
 def run_sweep(sweep, out=None, workers: int | None = None, scheduler: str | None = None,
               retry_failed: bool = False, threads: int | None = None,
               analyze: bool | None = None, log: Callable[[str], None] | None = None,
@@ -557,107 +594,23 @@ def run_sweep(sweep, out=None, workers: int | None = None, scheduler: str | None
     outdir.mkdir(parents=True, exist_ok=True)
     do_analyze = sw.analyze if analyze is None else bool(analyze)
 
-    manifest = read_manifest(outdir)
-    entries = manifest.get("scenes", {})
-    manifest = {"mdfilm_sweep": 1, "sweep_file": str(sw.path) if sw.path else None,
-                "name": sw.name, "created": manifest.get("created",
-                                                        _time.strftime("%Y-%m-%dT%H:%M:%S")),
-                "swept_keys": sw.swept_keys, "scenes": {}}
-    todo, skipped, failed_before = [], [], {}
-    for sc in sw.scenes:
-        e = dict(entries.get(sc.name, {}))
-        e.update({"index": sc.index, "overrides": sc.overrides, "config_hash": sc.config_hash,
-                  "directory": str(outdir / sc.name)})
-        status = e.get("status", "pending")
-        stale = entries.get(sc.name, {}).get("config_hash") not in (None, sc.config_hash)
-        complete = run_complete(outdir / sc.name)
-        if sc.name not in entries and complete and \
-                stored_config_matches(outdir / sc.name, sc.config):
-            status = "done"  # a finished run the manifest does not know (lost manifest)
-            e["status"] = "done"
-            e["note"] = "found finished (its stored config matches)"
-        if status == "done" and complete and not stale:
-            skipped.append(sc.name)
-            if do_analyze and not summary_path(outdir / sc.name).exists():
-                todo.append((sc, False))  # analysis only (the task skips the run)
-        elif status == "failed" and not retry_failed and not stale:
-            failed_before[sc.name] = e.get("error") or "failed"
-        else:
-            if stale:
-                e["note"] = "the scene's resolved config changed: run again"
-                log(f"{sc.name}: the resolved config changed since it ran: running it again")
-            elif status in ("running", "interrupted"):
-                e["note"] = "resumed after an interruption"
-            fresh = stale or (status == "pending" and complete)
-            todo.append((sc, fresh))
-            e["status"] = "pending"
-        manifest["scenes"][sc.name] = e
+    manifest, plan = _plan(sw, outdir, read_manifest(outdir), retry_failed, do_analyze, log)
     write_manifest(outdir, manifest)
-    n_run = len(todo)
-    log(f"sweep {sw.name}: {len(sw.scenes)} scenes, {len(skipped)} already finished, "
-        f"{len(failed_before)} failed before (not retried), {n_run} to "
+    n_run = len(plan.todo)
+    log(f"sweep {sw.name}: {len(sw.scenes)} scenes, {len(plan.skipped)} already finished, "
+        f"{len(plan.failed_before)} failed before (not retried), {n_run} to "
         f"{'run' if n_run else 'do'} -> {outdir}")
-
-    ran, failed = [], dict(failed_before)
-    if todo:
-        if scheduler:
-            executor = _DaskExecutor(scheduler)
-            n_workers = executor.n_workers or 1
-        else:
-            nw = workers if workers is not None else sw.workers
-            n_workers = _default_workers(n_run) if nw is None else nw
-            executor = _LocalExecutor(n_workers)
+    ran, failed = [], dict(plan.failed_before)
+    if plan.todo:
+        executor, n_workers = _executor(scheduler, workers if workers is not None
+                                        else sw.workers, n_run)
         per_scene = threads if threads is not None else sw.threads
         if per_scene is None:
             per_scene = max(1, (os.cpu_count() or 1) // max(1, n_workers)) \
                 if not scheduler else 1
-        specs = []
-        for sc, fresh in todo:
-            specs.append({"name": sc.name, "out": str(outdir / sc.name),
-                          "config": sc.config.to_dict(), "source": sc.config.source,
-                          "threads": per_scene, "analyze": do_analyze,
-                          "pictures": sw.pictures, "fresh": fresh})
-            ent = manifest["scenes"][sc.name]
-            ent["status"] = "running"
-            ent["submitted"] = _time.time()
-            ent["attempts"] = int(ent.get("attempts", 0)) + (
-                0 if sc.name in skipped else 1)
+        specs = _submit(sw, plan, outdir, manifest, per_scene, do_analyze)
         write_manifest(outdir, manifest)
-        try:
-            for res in executor.map(specs):
-                name = res["name"]
-                ent = manifest["scenes"][name]
-                for k in ("status", "error", "started", "finished", "wall_time",
-                          "run_wall_time", "host", "pid", "analysis", "analysis_error",
-                          "n_records"):
-                    if res.get(k) is not None or k in ("error", "analysis_error"):
-                        ent[k] = res.get(k)
-                if name in skipped:
-                    ent["status"] = "done"
-                if res.get("traceback"):
-                    ent["traceback"] = res["traceback"][-4000:]
-                else:
-                    ent.pop("traceback", None)
-                if name not in skipped:
-                    ran.append(name)
-                if res["status"] == "done":
-                    failed.pop(name, None)
-                    log(f"{name}: done in {res['wall_time']:.1f} s"
-                        + ("" if name not in skipped else " (analysis only)")
-                        + (f"; analysis failed: {res['analysis_error']}"
-                           if res.get("analysis") == "failed" else ""))
-                else:
-                    failed[name] = res.get("error") or res["status"]
-                    log(f"{name}: {res['status']}: {res.get('error')}")
-                write_manifest(outdir, manifest)
-        except BaseException:
-            for ent in manifest["scenes"].values():
-                if ent.get("status") == "running":
-                    ent["status"] = "interrupted"
-            write_manifest(outdir, manifest)
-            executor.shutdown(cancel=True)
-            raise
-        executor.shutdown()
+        _run_scenes(executor, specs, outdir, manifest, plan.skipped, ran, failed, log)
     # ------------------------------------------------------------------ table and plots
     rows = [_table_row(sc, manifest["scenes"][sc.name], outdir) for sc in sw.scenes]
     table = _write_table(outdir / TABLE, rows, sw.swept_keys)
@@ -666,8 +619,131 @@ def run_sweep(sweep, out=None, workers: int | None = None, scheduler: str | None
     manifest["plots"] = [str(p) for p in plots]
     write_manifest(outdir, manifest)
     return SweepResult(out=outdir, manifest=outdir / MANIFEST, table=table, plots=plots,
-                       ran=ran, skipped=skipped, failed=failed,
+                       ran=ran, skipped=plan.skipped, failed=failed,
                        wall_time=_time.perf_counter() - t_start, rows=rows)
+
+
+@dataclass
+class _Plan:
+    """What a sweep call does with each scene. ``todo``: (scene, fresh) to hand to a worker
+    (fresh: ignore its directory); ``skipped``: finished (some of them also in ``todo`` for
+    their analysis only); ``failed_before``: name -> error of the failures not retried."""
+
+    todo: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)
+    failed_before: dict = field(default_factory=dict)
+
+
+def _plan(sw: Sweep, outdir: Path, old: dict, retry_failed: bool, do_analyze: bool,
+          log: Callable[[str], None]):
+    """The new manifest (every scene's entry carried over from the ``old`` one and updated)
+    and the :class:`_Plan`."""
+    entries = old.get("scenes", {})
+    manifest = {"mdfilm_sweep": 1, "sweep_file": str(sw.path) if sw.path else None,
+                "name": sw.name, "created": old.get("created",
+                                                   _time.strftime("%Y-%m-%dT%H:%M:%S")),
+                "swept_keys": sw.swept_keys, "scenes": {}}
+    plan = _Plan()
+    for sc in sw.scenes:
+        manifest["scenes"][sc.name] = _plan_scene(sc, entries, outdir, plan, retry_failed,
+                                                  do_analyze, log)
+    return manifest, plan
+
+
+def _plan_scene(sc: SceneSpec, entries: dict, outdir: Path, plan: _Plan, retry_failed: bool,
+                do_analyze: bool, log: Callable[[str], None]) -> dict:
+    """Decide one scene (skip it, leave its failure alone, or run it) into ``plan``; returns
+    its manifest entry."""
+    e = dict(entries.get(sc.name, {}))
+    e.update({"index": sc.index, "overrides": sc.overrides, "config_hash": sc.config_hash,
+              "directory": str(outdir / sc.name)})
+    status = e.get("status", "pending")
+    stale = entries.get(sc.name, {}).get("config_hash") not in (None, sc.config_hash)
+    complete = run_complete(outdir / sc.name)
+    if sc.name not in entries and complete and \
+            stored_config_matches(outdir / sc.name, sc.config):
+        status = "done"  # a finished run the manifest does not know (lost manifest)
+        e["status"] = "done"
+        e["note"] = "found finished (its stored config matches)"
+    if status == "done" and complete and not stale:
+        plan.skipped.append(sc.name)
+        if do_analyze and not summary_path(outdir / sc.name).exists():
+            plan.todo.append((sc, False))  # analysis only (the task skips the run)
+    elif status == "failed" and not retry_failed and not stale:
+        plan.failed_before[sc.name] = e.get("error") or "failed"
+    else:
+        if stale:
+            e["note"] = "the scene's resolved config changed: run again"
+            log(f"{sc.name}: the resolved config changed since it ran: running it again")
+        elif status in ("running", "interrupted"):
+            e["note"] = "resumed after an interruption"
+        fresh = stale or (status == "pending" and complete)
+        plan.todo.append((sc, fresh))
+        e["status"] = "pending"
+    return e
+
+
+def _submit(sw: Sweep, plan: _Plan, outdir: Path, manifest: dict, per_scene: int,
+            do_analyze: bool) -> list:
+    """The task specs of ``plan.todo`` (see :func:`_scene_task`); their entries marked running
+    and their attempts counted (an analysis-only task is no attempt)."""
+    specs = []
+    for sc, fresh in plan.todo:
+        specs.append({"name": sc.name, "out": str(outdir / sc.name),
+                      "config": sc.config.to_dict(), "source": sc.config.source,
+                      "threads": per_scene, "analyze": do_analyze,
+                      "pictures": sw.pictures, "fresh": fresh})
+        ent = manifest["scenes"][sc.name]
+        ent["status"] = "running"
+        ent["submitted"] = _time.time()
+        ent["attempts"] = int(ent.get("attempts", 0)) + (
+            0 if sc.name in plan.skipped else 1)
+    return specs
+
+
+def _run_scenes(executor, specs: list, outdir: Path, manifest: dict, skipped: list, ran: list,
+                failed: dict, log: Callable[[str], None]) -> None:
+    """Run the tasks, recording each result in the manifest as it comes; on an interruption
+    the scenes still running become ``interrupted`` and the executor is cancelled."""
+    try:
+        for res in executor.map(specs):
+            _record_result(res, manifest["scenes"][res["name"]], skipped, ran, failed, log)
+            write_manifest(outdir, manifest)
+    except BaseException:
+        for ent in manifest["scenes"].values():
+            if ent.get("status") == "running":
+                ent["status"] = "interrupted"
+        write_manifest(outdir, manifest)
+        executor.shutdown(cancel=True)
+        raise
+    executor.shutdown()
+
+
+def _record_result(res: dict, ent: dict, skipped: list, ran: list, failed: dict,
+                   log: Callable[[str], None]) -> None:
+    """One task's result into its manifest entry ``ent``, ``ran`` and ``failed``."""
+    name = res["name"]
+    for k in ("status", "error", "started", "finished", "wall_time", "run_wall_time", "host",
+              "pid", "analysis", "analysis_error", "n_records"):
+        if res.get(k) is not None or k in ("error", "analysis_error"):
+            ent[k] = res.get(k)
+    if name in skipped:
+        ent["status"] = "done"
+    if res.get("traceback"):
+        ent["traceback"] = res["traceback"][-4000:]
+    else:
+        ent.pop("traceback", None)
+    if name not in skipped:
+        ran.append(name)
+    if res["status"] == "done":
+        failed.pop(name, None)
+        log(f"{name}: done in {res['wall_time']:.1f} s"
+            + ("" if name not in skipped else " (analysis only)")
+            + (f"; analysis failed: {res['analysis_error']}"
+               if res.get("analysis") == "failed" else ""))
+    else:
+        failed[name] = res.get("error") or res["status"]
+        log(f"{name}: {res['status']}: {res.get('error')}")
 
 
 class _LocalExecutor:
