@@ -178,6 +178,13 @@ def _theory_lines(s, dgrid):
     return lines
 
 
+#: Legend of each regime's law.
+THEORY_LABELS = {"I": r"I: $4\pi\gamma\delta/\ln(1/\epsilon)$",
+                 "II": r"II: $2.26\sqrt{Y\rho g/\ln\tilde\delta}\,\delta^2$",
+                 "III": r"III: $4.58\,(\gamma R)^{2/3}(\rho g)^{1/3}\delta$",
+                 "IV": r"IV: $2\pi R\gamma$"}
+
+
 def force_plot(path, depth, force, analysis=None, scales=None, geometric=None,
                coeff_I_cutoff: float | None = None, title: str | None = None) -> Path:
     """F(δ), F/δ and the local exponent, with the theory (SI in; mm, mN, N/m on the axes).
@@ -206,93 +213,111 @@ def force_plot(path, depth, force, analysis=None, scales=None, geometric=None,
         axF, axK, axP = axes
         lo = d.min() if len(d) else 1e-6
         hi = d.max() if len(d) else 1e-2
-        grid = np.geomspace(lo / 2, hi * 2, 400)
         if scales is not None:
-            for name, g, Fl in _theory_lines(scales, grid):
-                c = REGIME_COLOURS[name]
-                lab = {"I": r"I: $4\pi\gamma\delta/\ln(1/\epsilon)$",
-                       "II": r"II: $2.26\sqrt{Y\rho g/\ln\tilde\delta}\,\delta^2$",
-                       "III": r"III: $4.58\,(\gamma R)^{2/3}(\rho g)^{1/3}\delta$",
-                       "IV": r"IV: $2\pi R\gamma$"}[name]
-                axF.plot(g * MM, Fl * 1e3, "--", color=c, lw=1.3, alpha=0.9, label=lab)
-                axK.plot(g * MM, Fl / g, "--", color=c, lw=1.3, alpha=0.9)
-            if coeff_I_cutoff and np.isfinite(coeff_I_cutoff):
-                m = grid <= 3 * scales.delta_star[1]
-                axF.plot(grid[m] * MM, coeff_I_cutoff * grid[m] * 1e3, ":", color="C0",
-                         lw=1.3, label="I, lattice cut-off of the log")
-                axK.plot(grid[m] * MM, np.full(m.sum(), coeff_I_cutoff), ":", color="C0",
-                         lw=1.3)
-            for ax in axes:
-                ax.axvspan(scales.delta_star[0] * MM, scales.delta_star[1] * MM,
-                           color="0.6", alpha=0.25, lw=0)
-                for v in (scales.delta_2star, scales.delta_3star):
-                    if np.isfinite(v):
-                        ax.axvline(v * MM, color="0.35", ls="--", lw=1.0)
+            _draw_theory(axes, scales, np.geomspace(lo / 2, hi * 2, 400), coeff_I_cutoff)
         if geometric is not None:
             gd, gF = (np.asarray(a, float) for a in geometric)
             m = gd > 0
-            axF.plot(gd[m] * MM, gF[m] * 1e3, "-", color="0.55", lw=2.0, alpha=0.6,
-                     label="geometric model")
-            axK.plot(gd[m] * MM, gF[m] / gd[m], "-", color="0.55", lw=2.0, alpha=0.6)
-        axF.plot(d * MM, F * 1e3, "o-", color="k", ms=3.5, lw=1.0, label="simulation")
-        axK.plot(d * MM, F / d, "o-", color="k", ms=3.5, lw=1.0)
+            _plot_force(axF, axK, gd[m], gF[m], "-", label="geometric model", color="0.55",
+                        lw=2.0, alpha=0.6)
+        _plot_force(axF, axK, d, F, "o-", label="simulation", color="k", ms=3.5, lw=1.0)
         if analysis is not None:
-            for name, fit in analysis.regimes.items():
-                if fit.value is None:
-                    continue
-                a, b = fit.window
-                g = np.geomspace(a, b, 30)
-                Fl = fit.value * g ** fit.exponent
-                c = REGIME_COLOURS[name]
-                axF.plot(g * MM, Fl * 1e3, "-", color=c, lw=6, alpha=0.35,
-                         label=f"fit {name}" + (f" (×{fit.ratio:.2f} theory)"
-                                                 if fit.ratio else ""))
-                axK.plot(g * MM, Fl / g, "-", color=c, lw=6, alpha=0.35)
-                axP.plot(g * MM, np.full_like(g, fit.exponent), "-", color=c, lw=6,
-                         alpha=0.35)
-            for key, lab in (("delta_star", "δ*"), ("delta_2star", "δ**"),
-                             ("delta_3star", "δ***")):
-                t = analysis.transitions.get(key)
-                if t is not None and t.value is not None:
-                    for ax in axes:
-                        ax.axvline(t.value * MM, color="C1", ls=":", lw=1.8)
-                    axK.annotate(f"{lab} (fit)", (t.value * MM, 0.97), xycoords=("data",
-                                 "axes fraction"), color="C1", rotation=90, va="top",
-                                 ha="right", fontsize=9)
-            p = analysis.local_exponent
-            m = np.isfinite(p) & (analysis.depth > 0)
-            axP.errorbar(analysis.depth[m] * MM, p[m], yerr=analysis.local_exponent_err[m],
-                         fmt="o-", color="k", ms=3, lw=1, capsize=0)
+            _draw_analysis(axes, analysis)
         if scales is not None:
-            ymax = axK.get_ylim()
-            for v, lab in ((math.sqrt(scales.delta_star[0] * scales.delta_star[1]), "δ* (pred.)"),
-                           (scales.delta_2star, "δ** (pred.)"),
-                           (scales.delta_3star, "δ*** (pred.)")):
-                if np.isfinite(v) and lo / 2 <= v <= hi * 2:
-                    axF.annotate(lab, (v * MM, 0.03), xycoords=("data", "axes fraction"),
-                                 rotation=90, va="bottom", ha="right", fontsize=9,
-                                 color="0.3")
-            axK.set_ylim(ymax)
-        for ax in (axF, axK):
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-        axP.set_xscale("log")
-        axF.set_ylabel("force F (mN)")
-        axK.set_ylabel("stiffness F/δ (N/m)")
-        axP.set_ylabel("d ln F / d ln δ")
-        axP.set_xlabel("depth δ (mm)")
-        for yv in (0, 1, 2):
-            axP.axhline(yv, color="0.6", lw=0.8)
-        axP.set_ylim(-0.5, 2.7)
-        axF.set_xlim(lo / 1.5 * MM, hi * 1.5 * MM)
-        if len(F):
-            axF.set_ylim(F.min() / 3 * 1e3, F.max() * 3 * 1e3)
-            k = F / d
-            axK.set_ylim(k.min() / 3, k.max() * 3)
-        axF.legend(loc="upper left", ncol=2, framealpha=0.9)
+            _annotate_predicted_transitions(axF, axK, scales, lo / 2, hi * 2)
+        _format_force_axes(axes, d, F, lo, hi)
         axF.set_title(title or "force curve (grey band: predicted δ*; dashed: δ**, δ***; "
                       "dotted orange: fitted)", fontsize=10)
         return _save(fig, path)
+
+
+def _plot_force(axF, axK, depth, force, fmt: str, label=None, stiffness=None, **style):
+    """One curve as F (mN, labelled) on ``axF`` and F/δ (N/m; or ``stiffness``) on ``axK``,
+    against δ (mm); ``depth``, ``force`` in m, N."""
+    axF.plot(depth * MM, force * 1e3, fmt, label=label, **style)
+    axK.plot(depth * MM, force / depth if stiffness is None else stiffness, fmt, **style)
+
+
+def _draw_theory(axes, scales, grid, coeff_I_cutoff) -> None:
+    """The regime I-IV laws over ``grid`` (m), regime I with the lattice cut-off, the predicted
+    δ* band and the δ**, δ*** lines."""
+    axF, axK, _ = axes
+    for name, g, Fl in _theory_lines(scales, grid):
+        _plot_force(axF, axK, g, Fl, "--", label=THEORY_LABELS[name],
+                    color=REGIME_COLOURS[name], lw=1.3, alpha=0.9)
+    if coeff_I_cutoff and np.isfinite(coeff_I_cutoff):
+        m = grid <= 3 * scales.delta_star[1]
+        _plot_force(axF, axK, grid[m], coeff_I_cutoff * grid[m], ":",
+                    label="I, lattice cut-off of the log",
+                    stiffness=np.full(m.sum(), coeff_I_cutoff), color="C0", lw=1.3)
+    for ax in axes:
+        ax.axvspan(scales.delta_star[0] * MM, scales.delta_star[1] * MM,
+                   color="0.6", alpha=0.25, lw=0)
+        for v in (scales.delta_2star, scales.delta_3star):
+            if np.isfinite(v):
+                ax.axvline(v * MM, color="0.35", ls="--", lw=1.0)
+
+
+def _draw_analysis(axes, analysis) -> None:
+    """The fitted regimes over their windows (F, F/δ and their exponent), the measured
+    transitions and the local exponent with its error bars."""
+    axF, axK, axP = axes
+    for name, fit in analysis.regimes.items():
+        if fit.value is None:
+            continue
+        g = np.geomspace(*fit.window, 30)
+        c = REGIME_COLOURS[name]
+        _plot_force(axF, axK, g, fit.value * g ** fit.exponent, "-",
+                    label=f"fit {name}" + (f" (×{fit.ratio:.2f} theory)" if fit.ratio else ""),
+                    color=c, lw=6, alpha=0.35)
+        axP.plot(g * MM, np.full_like(g, fit.exponent), "-", color=c, lw=6, alpha=0.35)
+    for key, lab in (("delta_star", "δ*"), ("delta_2star", "δ**"), ("delta_3star", "δ***")):
+        t = analysis.transitions.get(key)
+        if t is not None and t.value is not None:
+            for ax in axes:
+                ax.axvline(t.value * MM, color="C1", ls=":", lw=1.8)
+            axK.annotate(f"{lab} (fit)", (t.value * MM, 0.97), xycoords=("data",
+                         "axes fraction"), color="C1", rotation=90, va="top",
+                         ha="right", fontsize=9)
+    p = analysis.local_exponent
+    m = np.isfinite(p) & (analysis.depth > 0)
+    axP.errorbar(analysis.depth[m] * MM, p[m], yerr=analysis.local_exponent_err[m],
+                 fmt="o-", color="k", ms=3, lw=1, capsize=0)
+
+
+def _annotate_predicted_transitions(axF, axK, scales, lo: float, hi: float) -> None:
+    """Name the predicted δ*, δ**, δ*** that lie in [lo, hi] (m), keeping axK's limits."""
+    ymax = axK.get_ylim()
+    for v, lab in ((math.sqrt(scales.delta_star[0] * scales.delta_star[1]), "δ* (pred.)"),
+                   (scales.delta_2star, "δ** (pred.)"),
+                   (scales.delta_3star, "δ*** (pred.)")):
+        if np.isfinite(v) and lo <= v <= hi:
+            axF.annotate(lab, (v * MM, 0.03), xycoords=("data", "axes fraction"),
+                         rotation=90, va="bottom", ha="right", fontsize=9, color="0.3")
+    axK.set_ylim(ymax)
+
+
+def _format_force_axes(axes, d, F, lo: float, hi: float) -> None:
+    """Log axes, labels, the exponent axis's reference lines 0, 1, 2, limits around the data
+    (``d``, ``F`` in m, N; ``lo``, ``hi`` its depth range) and the legend."""
+    axF, axK, axP = axes
+    for ax in (axF, axK):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    axP.set_xscale("log")
+    axF.set_ylabel("force F (mN)")
+    axK.set_ylabel("stiffness F/δ (N/m)")
+    axP.set_ylabel("d ln F / d ln δ")
+    axP.set_xlabel("depth δ (mm)")
+    for yv in (0, 1, 2):
+        axP.axhline(yv, color="0.6", lw=0.8)
+    axP.set_ylim(-0.5, 2.7)
+    axF.set_xlim(lo / 1.5 * MM, hi * 1.5 * MM)
+    if len(F):
+        axF.set_ylim(F.min() / 3 * 1e3, F.max() * 3 * 1e3)
+        k = F / d
+        axK.set_ylim(k.min() / 3, k.max() * 3)
+    axF.legend(loc="upper left", ncol=2, framealpha=0.9)
 
 
 # ---------------------------------------------------------------------------------------------
