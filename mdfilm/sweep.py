@@ -88,6 +88,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from .analysis.regimes import _f as _num  # float, or None for anything else (NaN too)
 from .config import CHECKS, Config, ConfigError, _fmt_value, load_config, parse_config
 
 __all__ = ["QUANTITIES", "SceneSpec", "Sweep", "SweepError", "SweepResult", "load_sweep",
@@ -830,16 +831,6 @@ class _DaskExecutor:
 # ---------------------------------------------------------------------------------------------
 # Table and plots
 # ---------------------------------------------------------------------------------------------
-
-def _num(x):
-    if x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
-
 
 def _predictions(cfg: Config) -> dict:
     """The theory's value of every quantity for a config (SI); C_II at the middle of regime

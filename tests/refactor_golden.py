@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+import test_sweep
+
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = 8  # arrays up to this size are stored value by value
 
@@ -254,25 +256,8 @@ def theory_table_cases() -> dict:
 # Sweeps
 # ---------------------------------------------------------------------------------------------
 
-BASE = """
-[base.film]
-radius = 10.0e-3
-thickness = 20e-6
-youngs_modulus = 3.6e6
-[base.liquid]
-surface_tension = 0.072
-density = 1174.3
-[base.domain]
-half_width = 15.1e-3
-spacing = 1.0e-3
-[base.indenter]
-radius = 2.0e-3
-depth = 3.0e-3
-[base.protocol]
-n_depths = 6
-min_depth = 1.0e-4
-relax_ftol = 1.0e-4
-"""
+#: The inline base config of the sweep cases: test_sweep's tiny scene (1,020 particles).
+BASE = test_sweep.BASE
 
 #: name -> (sweep file body, files beside it, load_sweep keyword arguments); "<BASE>" in a body
 #: is the inline base config above.
@@ -285,16 +270,16 @@ LOAD_CASES = {
         analyze = false
         pictures = true
         [overrides]
-        "protocol.n_depths" = 5
+        "protocol.n_depths" = 7
         [grid]
-        "film.thickness" = [15e-6, 25e-6]
+        "film.thickness" = [12e-6, 30e-6]
         [grid.indenter]
-        depth = [2.5e-3, 3.0e-3]
+        radius = [1.5e-3, 2.0e-3]
         [[scene]]
-        name = "stiff"
-        "film.youngs_modulus" = 7.2e6
+        name = "soft"
+        "film.youngs_modulus" = 1.8e6
         [[scene]]
-        "liquid.density" = 1200.0
+        "liquid.surface_tension" = 0.06
         <BASE>""", {}, {}),
     "base_path": ('[sweep]\nbase = "base.toml"\nname = "named"\n[grid]\n'
                   '"liquid.surface_tension" = [0.07, 0.072]\n', {"base.toml": "<FLAT>"}, {}),
@@ -312,6 +297,12 @@ LOAD_CASES = {
     "bool_and_string_values": ('[grid]\n"physics.gravity" = ["linear", "tilted"]\n<BASE>', {},
                                {}),
     # errors
+    "grid_value_then_key": ('[grid]\n"film.thickness" = []\n"film.thicknes" = [1e-5]\n<BASE>',
+                            {}, {}),
+    "overrides_then_grid": ('[overrides]\n"film.x" = 1\n[grid]\n"film.y" = [1]\n<BASE>', {},
+                            {}),
+    "workers_then_threads": ('[sweep]\nthreads = -1\nworkers = -2\n<BASE>', {}, {}),
+    "out_then_base": ('[sweep]\nout = ""\nbase = 3\n', {}, {}),
     "bad_key_typo": ('[grid]\n"film.thicknes" = [1e-5]\n<BASE>', {}, {}),
     "bad_key_table": ('[grid]\n"flim.thickness" = [1e-5]\n<BASE>', {}, {}),
     "bad_key_no_dot": ('[overrides]\nthickness = 1e-5\n<BASE>', {}, {}),
