@@ -463,7 +463,8 @@ def frame_summary(fb: FrameBudget, depth: float, units, scales, energies: dict,
 
 def frame_curves(fb: FrameBudget, depth: float, units, scales) -> dict:
     """The SI ``F(r)`` curves of ``fb`` (for the plots and ``summary.json``), with the model's
-    ``2 pi gamma R sin(psi(r))`` (the tension-field sheet's vertical force across ``r``)."""
+    ``2 pi gamma R sin(psi(r))`` (the tension-field sheet's vertical force across ``r``) and
+    its force ``model_force``."""
     a, fu = units.length, units.force
     out = {"depth": depth, "force": fb.force * fu, "r": (fb.radii * a).tolist(),
            **{k: (getattr(fb, k) * fu).tolist() for k in ("sheet", "liquid", "gravity",
@@ -477,7 +478,34 @@ def frame_curves(fb: FrameBudget, depth: float, units, scales) -> dict:
     rm = fb.radii[1:] * a
     ms = model_slope(scales, depth, rm)
     if ms is not None:
+        from .. import theory
+
+        gR = scales.surface_tension * scales.film_radius
         out["model_r"] = rm.tolist()
-        out["model_carried"] = (2 * np.pi * scales.surface_tension * scales.film_radius *
-                                np.sin(np.arctan(ms))).tolist()
+        out["model_carried"] = (2 * np.pi * gR * np.sin(np.arctan(ms))).tolist()
+        out["model_force"] = gR * theory.solve_profile(depth / scales.curvature_length).force
     return out
+
+
+def run_section(roles: TermRoles, rows: list, curves: list) -> dict:
+    """The ``force_budget`` section of ``summary.json``: definitions, per-frame rows, the
+    selected frames' curves, and whether the budget closed on every frame in contact."""
+    contact = [r for r in rows if r["force"] > 0]
+    worst = max(contact, key=lambda r: r["max_residual_over_force"]) if contact else None
+    return {
+        "definition": "F_in(r) = sum_T P_T(r) + G(r) + res(r) over the disc of particles "
+                      "within r of the axis: P_T = the vertical force internal term T carries "
+                      "across the circle (sum of its z forces on the disc), G = gravity on "
+                      "the disc (buoyancy, > 0 where the surface is below z = 0), res = the "
+                      "disc's unbalanced force; fractions are of the indenter's force F",
+        "terms": roles.to_dict(),
+        "closure_tolerance": CLOSURE_TOL,
+        "closes_on_every_frame": bool(contact) and all(r["closes"] for r in contact),
+        "frames_without_contact": [r["frame"] for r in rows if not r["force"] > 0],
+        "worst_frame": None if worst is None else {
+            "frame": worst["frame"], "depth": worst["depth"],
+            "max_residual_over_force": worst["max_residual_over_force"]},
+        "frames": rows,
+        "curves": curves,
+        "docs": "docs/FORCE_BUDGET.md",
+    }

@@ -457,3 +457,181 @@ def energy_plot(path, lcurv: float, depth=None, volume=None, u_surface=None, u_g
                           ncol=2 if ax is aT else 1)
         aV.set_title(title or "lifted volume and energies (cf. paper Fig. 8b, c)")
         return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# The force budget (mdfilm.analysis.budget)
+# ---------------------------------------------------------------------------------------------
+
+__all__ += ["budget_plot", "hoop_sign_map", "budget_frames_plot"]
+
+
+def _budget_panel(ax, c, lcurv: float) -> None:
+    """One frame's F(r)/F: what the sheet, the liquid and buoyancy carry, and the residual."""
+    F = float(c["force"])
+    r = np.asarray(c["r"], float) / lcurv
+    g = lambda k: np.asarray(c[k], float) / F  # noqa: E731
+    total = g("sheet") + g("liquid") + g("gravity")
+    ax.plot(r, g("indenter_in"), color="k", lw=2.2, label="probe's push inside r, F_in(r)")
+    ax.plot(r, g("sheet"), color="#1f77b4", lw=1.6, label="carried by the sheet terms")
+    ax.plot(r, g("liquid"), color="#17becf", lw=1.6, label="carried by the liquid terms")
+    ax.plot(r, g("gravity"), color="#2ca02c", lw=1.6, label="buoyancy inside r, G(r)")
+    ax.plot(r, total, ":", color="#ff7f0e", lw=2.0, label="sheet + liquid + buoyancy")
+    ax.plot(r, g("residual"), color="#d62728", lw=1.2, label="residual res(r)")
+    fr = np.asarray(c["flux_r"], float) / lcurv
+    fs, fl = g("flux_sheet"), g("flux_liquid")
+    ms = np.abs(fs) > 0
+    ml = np.abs(fl) > 0
+    ax.plot(fr[ms], fs[ms], "o", ms=3.5, mfc="none", color="#1f77b4",
+            label="sheet, from σ and the slope")
+    ax.plot(fr[ml], fl[ml], "s", ms=3.5, mfc="none", color="#17becf",
+            label="liquid, from σ and the slope")
+    if c.get("model_r") is not None:
+        # normalised by the model's own force: where the force leaves, not how large it is
+        ax.plot(np.asarray(c["model_r"]) / lcurv,
+                np.asarray(c["model_carried"]) / float(c["model_force"]), "--", color="0.35",
+                lw=1.3, label="geometric model: 2πγR sin ψ(r) / F_model")
+    W = c.get("edge_radius")
+    if W is not None and np.isfinite(W):
+        ax.axvline(W / lcurv, color="0.5", lw=0.9, ls="-.")
+        ax.text(W / lcurv, 1.12, " edge", color="0.4", fontsize=8, va="top")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylim(-0.15, 1.2)
+    ax.set_xlim(0.0, float(np.nanmax(r)) if len(r) else 1.0)
+    ax.set_xlabel("circle radius r / ℓ_curv")
+    ax.set_title(f"{_depth_label(float(c['depth']), lcurv)}, F = {F * 1e3:.3g} mN", fontsize=10)
+
+
+def budget_plot(path, curves, profiles=None, lcurv: float = 1.0) -> Path:
+    """The force budget at a few frames: top row F(r)/F (see :mod:`mdfilm.analysis.budget`),
+    bottom row the azimuthal profile ζ(r) with the geometric model's (dashed).
+
+    ``curves``: :func:`mdfilm.analysis.budget.frame_curves` dicts (SI) with ``frame``;
+    ``profiles``: ``{frame: profile dict}`` as for :func:`profile_plot`.
+    """
+    curves = [c for c in curves if float(c["force"]) > 0]
+    if not curves:
+        raise ValueError("no frame in contact with the probe")
+    n = len(curves)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(2, n, figsize=(4.6 * n + 0.6, 8.8), layout="constrained",
+                                 squeeze=False, sharex=True)
+        for k, c in enumerate(curves):
+            _budget_panel(axes[0, k], c, lcurv)
+            p = (profiles or {}).get(c.get("frame"))
+            ax = axes[1, k]
+            if p is not None:
+                r = np.asarray(p["r"], float)
+                z = np.asarray(p["zeta"], float)
+                ax.plot(r / lcurv, z * MM, "o", ms=3, color="#1f77b4", label="simulation")
+                if p.get("model_r") is not None:
+                    ax.plot(np.asarray(p["model_r"]) / lcurv,
+                            np.asarray(p["model_zeta"], float) * MM, "k--", lw=1.3,
+                            label="geometric model")
+            W = c.get("edge_radius")
+            if W is not None and np.isfinite(W):
+                ax.axvline(W / lcurv, color="0.5", lw=0.9, ls="-.")
+            ax.set_xlabel("r / ℓ_curv")
+            ax.set_ylabel("ζ (mm)" if k == 0 else "")
+            ax.legend(loc="lower right", fontsize=8)
+        axes[0, 0].set_ylabel("vertical force across r / F")
+        h, lab = axes[0, 0].get_legend_handles_labels()
+        fig.legend(h, lab, loc="outside lower center", ncol=min(5, len(h)), fontsize=8)
+        fig.suptitle("force budget: where the probe's force goes, across circles of radius r")
+        return _save(fig, path)
+
+
+def hoop_sign_map(path, fields, sheet_triangles, film_radius: float, gamma: float,
+                  lcurv: float | None = None) -> Path:
+    """Sign of the hoop stress σ_θθ on the sheet, top view, at a few frames: compressive
+    (σ_θθ < 0, where the film wrinkles) in blue, tensile in red; the shade is |σ_θθ|/γ
+    (saturating at 1). ``fields``: :class:`~mdfilm.analysis.export.FrameFields` (SI)."""
+    fields = list(fields)
+    n = len(fields)
+    tri = np.asarray(sheet_triangles)
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(1, n, figsize=(4.3 * n + 1.2, 4.6), layout="constrained",
+                                 squeeze=False)
+        tc = None
+        for ax, f in zip(axes[0], fields):
+            x, y = f.position[:, 0] * MM, f.position[:, 1] * MM
+            s = np.asarray(f.sigma_tt, float) / gamma
+            # per triangle: the mean of its vertices' sigma_tt (the axis vertex, NaN, skipped)
+            st = np.nanmean(np.where(np.isfinite(s[tri]), s[tri], np.nan), axis=1)
+            neg = np.nan_to_num(st, nan=0.0) < 0
+            frac = float(neg.mean()) if len(st) else 0.0
+            tc = ax.tripcolor(Triangulation(x, y, tri), facecolors=np.nan_to_num(st),
+                              cmap="RdBu_r", vmin=-1.0, vmax=1.0, edgecolors="none")
+            lim = 1.08 * film_radius * MM
+            ax.set_xlim(-lim, lim)
+            ax.set_ylim(-lim, lim)
+            ax.set_aspect("equal")
+            ax.grid(False)
+            ax.set_xlabel("x (mm)")
+            ax.set_title(f"{_depth_label(f.depth, lcurv)}\ncompressive: {100 * frac:.0f} % of "
+                         "the sheet", fontsize=10)
+        axes[0, 0].set_ylabel("y (mm)")
+        cb = fig.colorbar(tc, ax=axes[0].tolist(), shrink=0.85)
+        cb.set_label("σ_θθ / γ  (blue: compressive, red: tensile)")
+        return _save(fig, path)
+
+
+def budget_frames_plot(path, rows, lcurv: float, tol: float = 0.02) -> Path:
+    """The force budget's per-frame numbers against depth: (a) the residual |res|/F (with the
+    closure tolerance) and the shares at the edge, (b) the liquid's tension at the edge over γ,
+    (c) the meniscus angle against the model's, (d) U_surface and U_gravity over the model's.
+    ``rows``: the ``force_budget.frames`` of ``summary.json``."""
+    rows = sorted([r for r in rows if r["force"] > 0], key=lambda r: r["depth"])
+    if not rows:
+        raise ValueError("no frame in contact with the probe")
+    d = np.array([r["depth"] for r in rows]) / lcurv
+
+    def col(*keys):
+        out = []
+        for r in rows:
+            v = r
+            for k in keys:
+                v = v.get(k) if isinstance(v, dict) else None
+            out.append(np.nan if v is None else float(v))
+        return np.array(out)
+
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(2, 2, figsize=(10.5, 7.6), layout="constrained", sharex=True)
+        a = ax[0, 0]
+        a.semilogy(d, col("max_residual_over_force"), "o-", color="#d62728",
+                   label="max_r |res(r)| / F")
+        a.axhline(tol, color="k", ls="--", lw=1, label=f"closure tolerance {tol:g}")
+        a.set_ylabel("budget residual / F")
+        a2 = a.twinx()
+        a2.plot(d, col("at_edge_outside", "liquid"), "s-", color="#17becf", ms=4,
+                label="liquid's share past the edge")
+        a2.plot(d, col("edge", "model_vertical_at_edge_over_force"), "--", color="0.4",
+                label="model's share")
+        a2.set_ylabel("vertical force across the edge / F")
+        a2.grid(False)
+        h1, l1 = a.get_legend_handles_labels()
+        h2, l2 = a2.get_legend_handles_labels()
+        a.legend(h1 + h2, l1 + l2, fontsize=8, loc="best")
+        b = ax[0, 1]
+        b.plot(d, col("edge", "tension_over_gamma"), "o-", color="#9467bd")
+        b.axhline(1.0, color="k", ls="--", lw=1, label="γ")
+        b.set_ylabel("liquid's tension at the edge / γ")
+        b.legend(fontsize=8)
+        c = ax[1, 0]
+        c.plot(d, col("edge", "meniscus_angle_force_deg"), "o-", label="from the liquid's pull")
+        c.plot(d, col("edge", "meniscus_angle_liquid_slope_deg"), "s-", ms=4,
+               label="liquid surface slope at W")
+        c.plot(d, col("edge", "sheet_angle_deg"), "^-", ms=4, label="sheet slope at W")
+        c.plot(d, col("edge", "model_angle_deg"), "k--", label="geometric model at W")
+        c.set_ylabel("angle at the edge (deg)")
+        c.legend(fontsize=8)
+        e = ax[1, 1]
+        e.plot(d, col("energies", "u_surface_over_model"), "o-", label="U_surface / model")
+        e.plot(d, col("energies", "u_gravity_over_model"), "s-", label="U_gravity / model")
+        e.axhline(1.0, color="k", ls="--", lw=1)
+        e.set_ylabel("energy / geometric model")
+        e.legend(fontsize=8)
+        for x in (c, e):
+            x.set_xlabel("depth δ / ℓ_curv")
+        fig.suptitle("force budget per frame")
+        return _save(fig, path)
