@@ -577,11 +577,13 @@ def hoop_sign_map(path, fields, sheet_triangles, film_radius: float, gamma: floa
 
 
 def budget_frames_plot(path, rows, lcurv: float, tol: float = 0.02) -> Path:
-    """The force budget's per-frame numbers against depth: (a) the residual |res|/F (with the
-    closure tolerance) and the shares at the edge, (b) the liquid's tension at the edge over γ,
-    (c) the meniscus angle against the model's, (d) U_surface and U_gravity over the model's.
+    """The force budget's per-frame numbers against depth: (a) the residual |res|/F with the
+    closure tolerance, (b) the vertical force carried across the edge by the liquid, (c) the
+    liquid's tension at the edge over γ, (d) the meniscus angle against the model's, (e)
+    U_surface and U_gravity over the model's, (f) the profile's rms distance from the model's.
     ``rows``: the ``force_budget.frames`` of ``summary.json``."""
-    rows = sorted([r for r in rows if r["force"] > 0], key=lambda r: r["depth"])
+    rows = sorted([r for r in rows if r["force"] > 0 and r["depth"] > 0],
+                  key=lambda r: r["depth"])
     if not rows:
         raise ValueError("no frame in contact with the probe")
     d = np.array([r["depth"] for r in rows]) / lcurv
@@ -596,42 +598,51 @@ def budget_frames_plot(path, rows, lcurv: float, tol: float = 0.02) -> Path:
         return np.array(out)
 
     with plt.rc_context(STYLE):
-        fig, ax = plt.subplots(2, 2, figsize=(10.5, 7.6), layout="constrained", sharex=True)
+        fig, ax = plt.subplots(2, 3, figsize=(14.0, 7.8), layout="constrained", sharex=True)
         a = ax[0, 0]
         a.semilogy(d, col("max_residual_over_force"), "o-", color="#d62728",
-                   label="max_r |res(r)| / F")
+                   label="max over r of |res(r)| / F")
         a.axhline(tol, color="k", ls="--", lw=1, label=f"closure tolerance {tol:g}")
         a.set_ylabel("budget residual / F")
-        a2 = a.twinx()
-        a2.plot(d, col("at_edge_outside", "liquid"), "s-", color="#17becf", ms=4,
-                label="liquid's share past the edge")
-        a2.plot(d, col("edge", "model_vertical_at_edge_over_force"), "--", color="0.4",
-                label="model's share")
-        a2.set_ylabel("vertical force across the edge / F")
-        a2.grid(False)
-        h1, l1 = a.get_legend_handles_labels()
-        h2, l2 = a2.get_legend_handles_labels()
-        a.legend(h1 + h2, l1 + l2, fontsize=8, loc="best")
+        a.set_title("(a) does the budget close?", fontsize=10)
         b = ax[0, 1]
-        b.plot(d, col("edge", "tension_over_gamma"), "o-", color="#9467bd")
-        b.axhline(1.0, color="k", ls="--", lw=1, label="γ")
-        b.set_ylabel("liquid's tension at the edge / γ")
-        b.legend(fontsize=8)
-        c = ax[1, 0]
-        c.plot(d, col("edge", "meniscus_angle_force_deg"), "o-", label="from the liquid's pull")
-        c.plot(d, col("edge", "meniscus_angle_liquid_slope_deg"), "s-", ms=4,
+        b.plot(d, col("at_edge_outside", "liquid"), "s-", color="#17becf",
+               label="liquid, just outside the sheet")
+        b.plot(d, col("at_edge_inside", "sheet"), "o-", color="#1f77b4",
+               label="sheet, just inside the perimeter")
+        b.plot(d, col("edge", "model_vertical_at_edge_over_force"), "k--",
+               label="model: 2πγR sin ψ(W) / F")
+        b.set_ylabel("vertical force across the edge / F")
+        b.set_title("(b) force leaving through the edge", fontsize=10)
+        c = ax[0, 2]
+        c.plot(d, col("edge", "tension_over_gamma"), "o-", color="#9467bd",
+               label="liquid's pull on the sheet / 2πW")
+        c.axhline(1.0, color="k", ls="--", lw=1, label="γ")
+        c.set_ylabel("liquid's tension at the edge / γ")
+        c.set_title("(c) edge tension", fontsize=10)
+        e = ax[1, 0]
+        e.plot(d, col("edge", "meniscus_angle_force_deg"), "o-", label="from the liquid's pull")
+        e.plot(d, col("edge", "meniscus_angle_liquid_slope_deg"), "s-", ms=4,
                label="liquid surface slope at W")
-        c.plot(d, col("edge", "sheet_angle_deg"), "^-", ms=4, label="sheet slope at W")
-        c.plot(d, col("edge", "model_angle_deg"), "k--", label="geometric model at W")
-        c.set_ylabel("angle at the edge (deg)")
-        c.legend(fontsize=8)
-        e = ax[1, 1]
-        e.plot(d, col("energies", "u_surface_over_model"), "o-", label="U_surface / model")
-        e.plot(d, col("energies", "u_gravity_over_model"), "s-", label="U_gravity / model")
-        e.axhline(1.0, color="k", ls="--", lw=1)
-        e.set_ylabel("energy / geometric model")
-        e.legend(fontsize=8)
-        for x in (c, e):
+        e.plot(d, col("edge", "sheet_angle_deg"), "^-", ms=4, label="sheet slope at W")
+        e.plot(d, col("edge", "model_angle_deg"), "k--", label="geometric model at W")
+        e.set_ylabel("angle at the edge (deg)")
+        e.set_title("(d) meniscus angle", fontsize=10)
+        g = ax[1, 1]
+        g.plot(d, col("energies", "u_surface_over_model"), "o-", label="U_surface / model")
+        g.plot(d, col("energies", "u_gravity_over_model"), "s-", label="U_gravity / model")
+        g.axhline(1.0, color="k", ls="--", lw=1)
+        g.set_ylabel("energy / geometric model")
+        g.set_title("(e) energies", fontsize=10)
+        h = ax[1, 2]
+        h.plot(d, col("profile_rms_minus_model_over_depth"), "o-", color="#8c564b",
+               label="rms(ζ - ζ_model) over the sheet / δ")
+        h.set_ylabel("profile distance from the model / δ")
+        h.set_title("(f) profile", fontsize=10)
+        for x in ax.ravel():
+            x.set_xscale("log")
+            x.legend(fontsize=8, loc="best")
+        for x in ax[1]:
             x.set_xlabel("depth δ / ℓ_curv")
         fig.suptitle("force budget per frame")
         return _save(fig, path)
