@@ -21,7 +21,7 @@ from mdfilm.analysis import budget as bud
 from mdfilm.analysis.reader import RunDir
 from mdfilm.analysis.report import analyze_run
 from mdfilm.config import parse_config
-from mdfilm.forces import Bending, LiquidSprings
+from mdfilm.forces import Bending
 from mdfilm.forces.liquid_springs import liquid_springs_kernel
 from mdfilm.forces.base import Term, virial_args
 
