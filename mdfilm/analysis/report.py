@@ -181,7 +181,14 @@ def _analyze(rd: RunDir, out, frames, export, log, pictures, threads, t0) -> dic
     en = _record_energies(cx, fit, ref)
     gm_grid = _attach_model(cx, fit, fr.rows)
     summary = _summary(cx, fit, ref, fr, en, gm_grid)
-    summary["force_budget"] = bud.run_section(cx.budget_roles, fr.budget_rows, fr.budget_curves)
+    summary["force_budget"] = fb = bud.run_section(cx.budget_roles, fr.budget_rows,
+                                                   fr.budget_curves)
+    if fb["worst_frame"] is not None:
+        n_ok = sum(r["closes"] for r in fr.budget_rows)
+        n_on = len(fr.budget_rows) - len(fb["frames_without_contact"])
+        log(f"force budget closes within {bud.CLOSURE_TOL:.0%} on {n_ok}/{n_on} frames in "
+            f"contact (worst |res|/F = {fb['worst_frame']['max_residual_over_force']:.2g} at "
+            f"frame {fb['worst_frame']['frame']}; docs/FORCE_BUDGET.md)")
     files = summary["files"]
     if pictures:
         _pictures(cx, summary, fit, fr, en, gm_grid)
