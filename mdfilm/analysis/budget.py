@@ -288,16 +288,6 @@ class FrameBudget:
     contact_radius: float
     roles_violated: list
 
-    def at(self, r: float) -> dict:
-        """All parts at the largest circle radius ``<= r``, as fractions of ``F``."""
-        k = max(int(np.searchsorted(self.radii, r, side="right")) - 1, 0)
-        F = self.force if self.force != 0 else np.nan
-        out = {"r": float(self.radii[k]), "sheet": self.sheet[k] / F,
-               "liquid": self.liquid[k] / F, "gravity": self.gravity[k] / F,
-               "indenter": self.indenter_in[k] / F, "residual": self.residual[k] / F}
-        out["by_term"] = {n: v[k] / F for n, v in self.carried.items()}
-        return out
-
     @property
     def max_residual(self) -> float:
         """``max_r |res(r)| / F`` (inf when F = 0)."""
@@ -347,26 +337,10 @@ def frame_budget(system, roles: TermRoles, pos: np.ndarray, depth: float, is_she
     flux_r = 0.5 * (edges[1:] + edges[:-1])
     fs = stress_flux(rho, e_rho, virial, edges, sheet)
     fl = stress_flux(rho, e_rho, virial, edges, ~sheet)
-    f_liq = sum((forces[n] for n in roles.liquid), np.zeros_like(pos))
-    ring = np.asarray(edge_ring, np.int64)
-    W = float(rho[ring].mean()) if len(ring) else np.nan
-    edge = edge_pull(f_liq, e_rho, sheet, W) if len(ring) else {}
-    if len(ring):
-        edge.update({"radius": W, "r_min": float(rho[ring].min()),
-                     "r_max": float(rho[sheet].max()),
-                     "liquid_slope": ring_slope(rho, pos[:, 2], ~sheet, W, W + 3.0, W),
-                     "sheet_slope": ring_slope(rho, pos[:, 2], sheet, W - 3.0, W + 0.5, W)})
+    edge = _edge_numbers(rho, e_rho, pos[:, 2], sheet, np.asarray(edge_ring, np.int64),
+                         forces, roles, parts)
     touched = forces[roles.indenter][:, 2] != 0 if roles.indenter else np.zeros(len(pos), bool)
     violated = [n for n in roles.sheet if np.any(forces[n][~sheet] != 0.0)]
-    if len(ring):
-        # just inside the perimeter (a circle through the sheet alone) and just outside the
-        # outermost sheet particle (all of the sheet inside: only liquid terms cross it)
-        tiny = 1e-9
-        ends = parts(np.array([edge["r_min"] - tiny, edge["r_max"] + tiny]))
-        edge["inside"] = {k: (v[0] if k != "carried" else {n: c[0] for n, c in v.items()})
-                          for k, v in ends.items()}
-        edge["outside"] = {k: (v[1] if k != "carried" else {n: c[1] for n, c in v.items()})
-                           for k, v in ends.items()}
     return FrameBudget(force=force, radii=radii, carried=grid["carried"],
                        sheet=grid["sheet"], liquid=grid["liquid"], gravity=grid["gravity"],
                        indenter_in=grid["indenter"], residual=grid["residual"],
@@ -374,6 +348,28 @@ def frame_budget(system, roles: TermRoles, pos: np.ndarray, depth: float, is_she
                        residual_total=float(-sum(f[:, 2].sum() for f in forces.values())),
                        contact_radius=float(rho[touched].max()) if touched.any() else 0.0,
                        roles_violated=violated)
+
+
+def _edge_numbers(rho, e_rho, z, sheet, ring, forces, roles, parts) -> dict:
+    """The edge: the liquid's pull on the sheet (:func:`edge_pull`), the perimeter's radii,
+    the slopes either side, and the budget's parts on a circle just inside the perimeter
+    (through the sheet alone) and just outside the outermost sheet particle (the whole sheet
+    inside: only liquid terms cross it). Empty without a sheet."""
+    if len(ring) == 0:
+        return {}
+    W = float(rho[ring].mean())
+    f_liq = sum((forces[n] for n in roles.liquid), np.zeros((len(rho), 3)))
+    edge = edge_pull(f_liq, e_rho, sheet, W)
+    edge.update({"radius": W, "r_min": float(rho[ring].min()),
+                 "r_max": float(rho[sheet].max()),
+                 "liquid_slope": ring_slope(rho, z, ~sheet, W, W + 3.0, W),
+                 "sheet_slope": ring_slope(rho, z, sheet, W - 3.0, W + 0.5, W)})
+    tiny = 1e-9
+    ends = parts(np.array([edge["r_min"] - tiny, edge["r_max"] + tiny]))
+    for k, side in enumerate(("inside", "outside")):
+        edge[side] = {key: (v[k] if key != "carried" else {n: c[k] for n, c in v.items()})
+                      for key, v in ends.items()}
+    return edge
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,8 +12,13 @@ from the stored config, and
 3. per record of ``force.csv``: every term's energy change from the relaxed flat state and the
    work ``int F d delta`` (their sum must match it at equilibrium), the Archimedes residual;
 4. the geometric model at the same depths;
-5. figures (force.png, stress.png, profile.png, energies.png, sheet top and side views at the
-   selected frames) and, on request, VTK / extended-XYZ exports.
+5. the force budget of every frame (:mod:`~mdfilm.analysis.budget`, docs/FORCE_BUDGET.md):
+   where the probe's force crosses circles of radius r (by term: sheet, liquid, buoyancy)
+   and whether it closes, the liquid's tension and meniscus angle at the edge, the hoop
+   stress's sign, U_surface, U_gravity and the profile against the geometric model;
+6. figures (force.png, stress.png, profile.png, energies.png, force_budget.png,
+   hoop_sign.png, budget_frames.png, sheet top and side views at the selected frames) and,
+   on request, VTK / extended-XYZ exports.
 
 All outputs are SI. The flat reference is the run's stored relaxed flat start
 (``mdfilm/relaxed_position``) when present, else the analytic relaxed state of
