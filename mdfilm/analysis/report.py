@@ -153,7 +153,10 @@ def analyze_run(path, out=None, frames: str | None = None, export=(), log=None,
 
 @dataclass
 class _Context:
-    """What every step of the analysis reads: the run, its scene and the output choices."""
+    """What every step of the analysis reads: the run, its scene and the output choices.
+    Filled in on the way: ``system`` (the run's terms), ``budget_roles``
+    (:func:`~mdfilm.analysis.budget.classify_terms`) and ``gm_frames`` (the geometric model at
+    the frames' depths)."""
 
     rd: RunDir
     out: Path
