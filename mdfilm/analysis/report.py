@@ -27,7 +27,6 @@ All outputs are SI. The flat reference is the run's stored relaxed flat start
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +40,7 @@ from . import export as ex
 from . import geometry as geo
 from . import pictures as pic
 from .reader import RunDir, parse_frames
-from .regimes import Predictions, _clean, analyze_force_curve
+from .regimes import Predictions, _clean, _f, analyze_force_curve
 from .stress import membrane_stress, radial_bins, stress_profile
 
 __all__ = ["analyze_run", "SUMMARY", "ANALYSIS_DIR", "EXPORTS"]
@@ -52,16 +51,6 @@ EXPORTS = ("vtk", "xyz")
 #: A wrinkled zone "reaches the edge" when its outer end is within this many spacings of the
 #: outermost sheet bin.
 EDGE_REACH_SPACINGS = 1.5
-
-
-def _f(x):
-    if x is None:
-        return None
-    try:
-        v = float(x)
-    except (TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 def _ratio(a, b):
