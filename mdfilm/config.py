@@ -689,20 +689,20 @@ class Config:
 
     @property
     def omega_max(self) -> float:
-        """Upper estimate of the highest angular frequency [1/tau] of the lattice terms.
+        """Upper estimate of the highest angular frequency [1/tau] of the interaction terms.
 
-        ``omega^2 m = 6 max(k_stretch, k_liquid) + 6 pi K_c / r_c (if contact may run)
-        + 74 B/(gamma a^2) (if bending may run)``, with ``k_stretch = (sqrt3/2) Y/gamma`` and
-        ``k_liquid = 1/sqrt3`` the reduced spring constants. The indenter's stiffness is not
-        included: the scene adds it once it has chosen K.
+        The terms' own bounds (:meth:`mdfilm.forces.base.Term.omega2_of`, the ones
+        :meth:`mdfilm.system.System.omega_max` sums) for every internal term the config does
+        not switch off, from the reduced numbers of the scene (no lattice is built), over the
+        mass. External fields (the indenter, gravity) are not included: the scene adds them
+        once it has built them, and :class:`mdfilm.simulation.Simulation` checks ``dt``
+        against the full bound.
         """
-        Yr = self.stretching_modulus / self.liquid.surface_tension
-        w2 = 6.0 * max(0.5 * SQRT3 * Yr, 1.0 / SQRT3)
-        if self.physics.contact != "off":
-            w2 += 6.0 * math.pi * self.physics.contact_strength / self.physics.contact_cutoff
-        if self.physics.bending != "off":
-            Br = self.bending_modulus / (self.liquid.surface_tension * self.domain.spacing**2)
-            w2 += 74.0 * Br
+        from .forces import TERMS
+        from .scene import SceneParameters
+
+        p = SceneParameters.from_config(self)
+        w2 = sum(cls.omega2_of(p) for cls in TERMS.values() if cls.internal)
         return math.sqrt(w2 / self.integrator.mass)
 
     @property

@@ -44,8 +44,11 @@ while ``special_bonds dihedral no``, the default) keep their full weight. The ex
 from liquid springs involve a liquid atom, which interacts with nothing (``neigh_modify
 exclude type 1 2`` and ``type 2 2``; ``pair_coeff`` zero), so the pair sets are identical.
 
-Stock LAMMPS has no tilted-triangle gravity: a scene that needs it is refused with a
-:class:`~mdfilm.config.ConfigError` naming ``physics.gravity`` (set it to ``"linear"``).
+Each term translates itself (:meth:`~mdfilm.forces.base.Term.lammps`: its style, coefficients
+and energy expression); a term stock LAMMPS lacks raises
+:class:`~mdfilm.forces.base.LammpsRefusal`, and a scene that needs it is refused with a
+:class:`~mdfilm.config.ConfigError` naming its switch (tilted-triangle gravity: set
+``physics.gravity`` to ``"linear"``).
 
 Two details of mdfilm's protocol are approximated, not copied: mdfilm removes the mean in-plane
 force (holding the film's centre of mass in x and y); the export zeroes the in-plane momentum
@@ -57,7 +60,7 @@ standard deviation) rather than mdfilm's normal draw.
 
 Public API: :func:`build_model`, :func:`export_lammps`, :func:`write_data`,
 :func:`input_script`, :func:`check_script`, :func:`read_dump`, :func:`lammps_binary`,
-:data:`TERM_STYLES`.
+:func:`lammps_parts`.
 """
 from __future__ import annotations
 
@@ -71,17 +74,9 @@ import numpy as np
 
 from .config import ConfigError, load_config
 
-SQRT3 = math.sqrt(3.0)
-
-#: mdfilm term -> the LAMMPS style that implements it
-TERM_STYLES = {
-    "stretch": "bond_style harmonic (type 1)",
-    "liquid_springs": "bond_style harmonic (type 2)",
-    "bending": "dihedral_style harmonic",
-    "gravity_linear": "fix spring/self ... z",
-    "contact": "pair_style soft",
-    "indenter": "fix indent ... sphere",
-}
+from .forces import TERMS
+from .forces._kernels import SQRT3
+from .forces.base import LammpsRefusal
 
 #: atom types and molecule ids written to data.lammps
 TYPE_SHEET, TYPE_LIQUID = 1, 2
@@ -112,6 +107,8 @@ class LammpsModel:
     dihedrals: np.ndarray            #: (nd, 4) mdfilm hinges (i, j, k, l)
     mass: float = 1.0
     coeffs: dict = field(default_factory=dict)   #: per-term LAMMPS coefficients
+    styles: dict = field(default_factory=dict)   #: per-term LAMMPS style (header lines)
+    energies: dict = field(default_factory=dict)  #: per-term thermo energy expression
     protocol: dict = field(default_factory=dict)  #: protocol numbers (reduced)
     units: dict = field(default_factory=dict)    #: SI value of one reduced unit
     title: str = "mdfilm export"
@@ -122,31 +119,22 @@ class LammpsModel:
         return len(self.positions)
 
 
-def _refuse_tilted(cfg, scene) -> None:
-    g = cfg.physics.gravity
-    if scene.decisions["tilted_gravity"].on:
-        why = scene.decisions["tilted_gravity"].reason
-        if g == "auto":
-            hint = (f'"auto" chose tilted-triangle gravity here ({why.split(";")[0]}); set '
-                    'physics.gravity = "linear" to export with per-particle gravity (it '
-                    "over-weights a tilted element by ~slope^2/2)")
-        else:
-            hint = ('set physics.gravity = "linear" (per-particle gravity, fix spring/self) '
-                    "to export")
-        raise ConfigError("physics.gravity", g,
-                          '"linear" or "off" for a LAMMPS export', source=cfg.source,
-                          problem="stock LAMMPS has no tilted-triangle gravity", hint=hint)
-
-
-class _Omega:
-    """Stand-in for a System in :meth:`Scene.time_step` (only ``omega_max`` is used), so
-    exporting a large scene does not allocate force buffers."""
-
-    def __init__(self, w: float):
-        self.w = w
-
-    def omega_max(self) -> float:
-        return self.w
+def lammps_parts(scene) -> dict:
+    """``{name: LammpsPart}`` of every registered term stock LAMMPS has (inactive ones too:
+    the force field writes their coefficients as zeros so a term can be isolated); an active
+    term that refuses raises :class:`~mdfilm.config.ConfigError` naming its switch."""
+    parts = {}
+    for name, cls in TERMS.items():
+        try:
+            parts[name] = cls.lammps(scene)
+        except LammpsRefusal as r:
+            if scene.decisions[name].on:
+                cfg = scene.config
+                key = r.key or f"physics.{name}"
+                value = r.value if r.key else "on"
+                raise ConfigError(key, value, r.expected, source=cfg.source,
+                                  problem=r.reason, hint=r.hint) from None
+    return parts
 
 
 def build_model(config, positions=None) -> LammpsModel:
@@ -168,10 +156,10 @@ def build_model(config, positions=None) -> LammpsModel:
 
     cfg = load_config(config) if isinstance(config, (str, os.PathLike)) else config
     scene = Scene.from_config(cfg)
-    _refuse_tilted(cfg, scene)
+    parts = lammps_parts(scene)
     lat = scene.lattice
-    terms = [t for t in scene.active if t != "tilted_gravity"]
-    phy, ig, pr = cfg.physics, cfg.integrator, cfg.protocol
+    terms = scene.active
+    ig, pr = cfg.integrator, cfg.protocol
 
     pos = lat.positions.copy() if positions is None else np.array(positions, dtype=np.float64)
     if pos.shape != lat.positions.shape:
@@ -192,28 +180,10 @@ def build_model(config, positions=None) -> LammpsModel:
     bond_types = np.where(lat.bond_is_sheet, 1, 2).astype(np.int64)
     dihedrals = lat.hinges if "bending" in terms else np.zeros((0, 4), dtype=np.int64)
 
-    coeffs = {
-        # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2
-        "stretch": {"K": 0.5 * (SQRT3 / 2.0) * scene.youngs_2d, "r0": 1.0},
-        "liquid_springs": {"K": 0.5 / SQRT3, "r0": 0.0},
-        # dihedral harmonic: E = K [1 + d cos(n phi)], K = (2/sqrt3) B, d = +1, n = 1
-        "bending": {"K": 2.0 / SQRT3 * scene.bending_modulus, "d": 1, "n": 1},
-        # fix spring/self: E = K/2 dz^2 (same K as mdfilm's k_g)
-        "gravity_linear": {"K": SQRT3 / 2.0 * scene.weight_density,
-                           "group": "all" if phy.gravity_on == "interface" else "sheet"},
-        # pair soft: E = A [1 + cos(pi r / rc)], A = K_c rc / pi
-        "contact": {"A": phy.contact_strength * phy.contact_cutoff / math.pi,
-                    "rc": phy.contact_cutoff, "skin": phy.contact_skin},
-        "indenter": {"K": scene.indenter_stiffness, "R": scene.indenter_radius},
-    }
-
-    # time step as mdfilm chooses it (omega_max from the terms' bounds, as System does)
-    built = [t for t in scene.build_terms() if t.name != "contact"]
-    w2 = sum(t.omega2_bound() for t in built)
-    if "contact" in terms:
-        w2 += 6.0 * math.pi * phy.contact_strength / phy.contact_cutoff
-    w = math.sqrt(w2 / ig.mass)
-    dt, _ = scene.time_step(_Omega(w))
+    coeffs = {name: part.coeffs for name, part in parts.items()}
+    # time step as mdfilm chooses it: omega_max from the terms' own bounds, as System does
+    w = math.sqrt(sum(TERMS[name].omega2_of(scene) for name in terms) / ig.mass)
+    dt, _ = scene.time_step(w)
     load = scene.depth_schedule()
     protocol = {
         "mode": pr.mode, "dt": float(dt), "omega_max": w,
@@ -236,6 +206,8 @@ def build_model(config, positions=None) -> LammpsModel:
     return LammpsModel(terms=terms, positions=pos, box=(xlo, -xlo, ylo, -ylo, zlo, zhi),
                        types=types, mols=mols, bonds=bonds, bond_types=bond_types,
                        dihedrals=dihedrals, mass=float(ig.mass), coeffs=coeffs,
+                       styles={n: p.style for n, p in parts.items()},
+                       energies={n: p.energy for n, p in parts.items() if p.energy},
                        protocol=protocol, units=units, title=title, notes=notes)
 
 
@@ -398,10 +370,7 @@ def _indenter_lines(m: LammpsModel, depth_expr: str) -> list[str]:
 
 def _energy_columns(m: LammpsModel) -> list[tuple[str, str]]:
     """(column, reduced-energy expression) per active term, in mdfilm's order."""
-    expr = {"stretch": "c_estretch", "liquid_springs": "(ebond-c_estretch)",
-            "bending": "edihed", "gravity_linear": "f_gravity", "contact": "epair",
-            "indenter": "f_indent"}
-    return [(f"e_{t}", expr[t]) for t in m.terms if t in expr]
+    return [(f"e_{t}", m.energies[t]) for t in m.terms if t in m.energies]
 
 
 def input_script(m: LammpsModel, data_file="data.lammps", force_file="force.csv") -> str:
@@ -426,7 +395,7 @@ def input_script(m: LammpsModel, data_file="data.lammps", force_file="force.csv"
         "# Terms (mdfilm -> LAMMPS):",
     ]
     for t in m.terms:
-        H.append(f"#   {t:<15s} -> {TERM_STYLES[t]}")
+        H.append(f"#   {t:<15s} -> {m.styles[t]}")
     H.append("# mdfilm's decisions for this scene:")
     H += [f"# {line}" for line in m.notes]
     H.append("")

@@ -1,21 +1,11 @@
 """From a validated config to a ready-to-run system: which terms this scene needs, and why.
 
-"Simulate only the effects a scene calls for": every term has a decision — on or off — and a
-one-line reason, logged in the run header. ``[physics]`` keys force a term on or off; ``auto``
-decides from the depth range against the theory's scales:
-
-* ``stretch``: on whenever there is a sheet (it is the film).
-* ``liquid_springs``: on whenever there is liquid (it is the bath's surface).
-* ``bending``: auto = on when ``B > 0``.
-* gravity: auto = ``tilted_gravity`` when the largest slope the geometric model predicts,
-  ``0.729 delta_max / l_curv`` (regime III), exceeds :data:`TILT_SLOPE` = 0.1 — linear gravity
-  over-weights a tilted element by ``1/cos(theta) - 1 ~ theta^2/2``, 0.5 % at that slope —
-  otherwise ``gravity_linear``.
-* ``contact``: auto = on when ``delta_max >= l_curv`` (:data:`CONTACT_DEPTH`): slopes of order
-  one, regime IV's folds, where the sheet can touch itself; below, wrinkles have amplitudes far
-  below the spacing and self-contact cannot happen. Off costs nothing: no kernel call and no
-  neighbour list.
-* ``indenter``: always.
+"Simulate only the effects a scene calls for": every term of the registry
+(:data:`mdfilm.forces.TERMS`, in its fixed evaluation order) decides — on or off, with a
+one-line reason logged in the run header — through its own :meth:`~mdfilm.forces.base.Term.decide`;
+``[physics]`` keys force a term on or off, ``auto`` decides from the depth range against the
+theory's scales (each term module says how). The active terms are then built by their own
+:meth:`~mdfilm.forces.base.Term.build`.
 
 Everything here is reduced units (see :mod:`mdfilm.units`) except the config.
 """
@@ -25,48 +15,40 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .forces import (Bending, Contact, GravityLinear, Indenter, LiquidSprings, Stretch,
-                     TiltedGravity)
+from .forces import TERMS
+from .forces.base import Decision  # noqa: F401  (re-exported: the scene's decisions)
+from .forces.contact import CONTACT_DEPTH  # noqa: F401  (re-exported)
+from .forces.gravity_linear import AIRY_SLOPE, TILT_SLOPE  # noqa: F401  (re-exported)
+from .forces.indenter import MIN_INDENTER_RADIUS
 from .lattice import Lattice, lattice_for_domain
 from .system import System
 from .units import ReducedUnits
 
-TILT_SLOPE = 0.1
-CONTACT_DEPTH = 1.0  # in units of l_curv
-AIRY_SLOPE = 0.7290111  # -Ai'(0)/Ai(0)
-#: Smallest contact radius of the indenter, in units of a (see Scene.from_config)
-MIN_INDENTER_RADIUS = 2.0
 #: Penetration of the indenter at the plateau force, as a fraction of a, for the auto stiffness
 INDENTER_PENETRATION = 0.05
 
 
 @dataclass
-class Decision:
-    on: bool
-    reason: str
-
-
-@dataclass
-class Scene:
-    """A config resolved into reduced-unit parameters, a lattice and the term decisions.
+class SceneParameters:
+    """A config's numbers in reduced units, before any lattice is built (what the terms'
+    :meth:`~mdfilm.forces.base.Term.omega2_of` read).
 
     Attributes
     ----------
     config : mdfilm.config.Config
     units : ReducedUnits
-    lattice : Lattice
-    decisions : dict[str, Decision]
-        Keyed by term name, in evaluation order.
     youngs_2d, bending_modulus, weight_density : float
         ``Y/gamma``, ``B/(gamma a^2)``, ``rho g a^2/gamma``.
-    indenter_radius, max_depth, indenter_stiffness, max_force : float
-        Reduced (``a``, ``a``, ``gamma/a``, ``gamma a``).
+    indenter_radius, requested_indenter_radius, max_depth : float
+        ``a``: the contact sphere's radius, the config's radius, the deepest depth.
+    indenter_stiffness, max_force : float
+        ``gamma/a`` and ``gamma a``.
+    curvature_length : float
+        ``l_curv / a``.
     """
 
-    config: object
-    units: ReducedUnits
-    lattice: Lattice
-    decisions: dict = field(default_factory=dict)
+    config: object = None
+    units: ReducedUnits | None = None
     youngs_2d: float = 0.0
     bending_modulus: float = 0.0
     weight_density: float = 0.0
@@ -75,86 +57,69 @@ class Scene:
     max_depth: float = 0.0
     indenter_stiffness: float = 0.0
     max_force: float = 0.0
+    curvature_length: float = 0.0
 
-    # ------------------------------------------------------------------ construction
     @classmethod
-    def from_config(cls, cfg) -> "Scene":
-        film, liq, dom, ind, phy = cfg.film, cfg.liquid, cfg.domain, cfg.indenter, cfg.physics
+    def from_config(cls, cfg, **extra):
+        film, liq, dom, ind = cfg.film, cfg.liquid, cfg.domain, cfg.indenter
         a = dom.spacing
         gamma = liq.surface_tension
         units = ReducedUnits(a, gamma)
-        lat = lattice_for_domain(dom.half_width, a, film.radius)
-        Y = film.youngs_modulus * film.thickness
-        B = film.youngs_modulus * film.thickness**3 / (12.0 * (1.0 - film.poisson_ratio**2))
-        rho_g = liq.density * liq.gravity
-        lc = np.sqrt(gamma / rho_g)
-        lcurv = lc ** (2.0 / 3.0) * film.radius ** (1.0 / 3.0)
-        s = cls(config=cfg, units=units, lattice=lat)
-        s.youngs_2d = Y / gamma
-        s.bending_modulus = B / (gamma * a * a)
-        s.weight_density = rho_g * a * a / gamma
+        plateau = 2.0 * np.pi * film.radius * gamma / units.force  # 2 pi R gamma, reduced
+        if ind.stiffness == "auto":
+            # one particle carrying the plateau force sinks INDENTER_PENETRATION a into it
+            stiffness = plateau / INDENTER_PENETRATION**2
+        else:
+            stiffness = float(ind.stiffness)
         # A sphere narrower than the lattice pokes the film through a single vertex, and a
         # point load on one vertex is unstable: the film slides sideways off it or the sphere
         # slips between particles (seen at depths of 3a with a contact radius of a, 7a with
         # ~a). The lattice resolves nothing below a anyway (it cuts regime I's logarithm at
         # the larger of a and the indenter radius). So the contact sphere is never narrower
         # than MIN_INDENTER_RADIUS; its lowest point still sets the depth.
-        s.requested_indenter_radius = ind.radius / a
-        s.indenter_radius = max(ind.radius / a, MIN_INDENTER_RADIUS)
-        s.max_depth = ind.depth / a
-        plateau = 2.0 * np.pi * film.radius * gamma / units.force  # 2 pi R gamma, reduced
-        s.max_force = 1.5 * plateau
-        if ind.stiffness == "auto":
-            # one particle carrying the plateau force sinks INDENTER_PENETRATION a into it
-            s.indenter_stiffness = plateau / INDENTER_PENETRATION**2
-        else:
-            s.indenter_stiffness = float(ind.stiffness)
-        s.decisions = s._decide(phy, ind.depth, lcurv, B)
+        return cls(config=cfg, units=units,
+                   youngs_2d=cfg.stretching_modulus / gamma,
+                   bending_modulus=cfg.bending_modulus / (gamma * a * a),
+                   weight_density=liq.density * liq.gravity * a * a / gamma,
+                   indenter_radius=max(ind.radius / a, MIN_INDENTER_RADIUS),
+                   requested_indenter_radius=ind.radius / a,
+                   max_depth=ind.depth / a, indenter_stiffness=stiffness,
+                   max_force=1.5 * plateau, curvature_length=cfg.curvature_length / a,
+                   **extra)
+
+
+@dataclass
+class Scene(SceneParameters):
+    """A config resolved into reduced-unit parameters, a lattice and the term decisions.
+
+    Attributes (besides :class:`SceneParameters`'s)
+    ----------
+    lattice : Lattice
+    decisions : dict[str, Decision]
+        Keyed by term name, in the registry's evaluation order.
+    """
+
+    lattice: Lattice | None = None
+    decisions: dict = field(default_factory=dict)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_config(cls, cfg) -> "Scene":
+        dom = cfg.domain
+        s = super().from_config(cfg, lattice=lattice_for_domain(dom.half_width, dom.spacing,
+                                                                cfg.film.radius))
+        s.decisions = {name: term.decide(s) for name, term in TERMS.items()}
         return s
 
-    def _decide(self, phy, depth, lcurv, B) -> dict:
-        d: dict[str, Decision] = {}
-        has_sheet = self.lattice.n_sheet > 0
-        has_liquid = self.lattice.n_sheet < self.lattice.n
-        d["stretch"] = Decision(has_sheet, "the film's in-plane elasticity" if has_sheet
-                                else "no sheet particle")
-        d["bending"] = _forced(phy.bending, "bending") or (
-            Decision(True, f"B = {B:.3g} J > 0") if B > 0 and has_sheet
-            else Decision(False, "B = 0"))
-        d["liquid_springs"] = Decision(has_liquid, "the bath's surface tension" if has_liquid
-                                       else "no liquid particle")
-        slope = AIRY_SLOPE * depth / lcurv
-        g = phy.gravity
-        if g == "auto":
-            if slope > TILT_SLOPE:
-                g, why = "tilted", (f"max slope ~0.729 delta/l_curv = {slope:.2f} > "
-                                    f"{TILT_SLOPE}: large slopes")
-            else:
-                g, why = "linear", (f"max slope ~0.729 delta/l_curv = {slope:.3f} <= "
-                                    f"{TILT_SLOPE}: small slopes")
-        else:
-            why = f"[physics] gravity = {g!r}"
-        on = "interface" if phy.gravity_on == "interface" else "sheet only"
-        d["gravity_linear"] = Decision(g == "linear", f"{why}; on the {on}")
-        d["tilted_gravity"] = Decision(g == "tilted", f"{why}; on the {on}")
-        if phy.contact == "auto":
-            ratio = depth / lcurv
-            d["contact"] = Decision(
-                bool(ratio >= CONTACT_DEPTH and has_sheet),
-                f"delta_max/l_curv = {ratio:.2f} {'>=' if ratio >= CONTACT_DEPTH else '<'} "
-                f"{CONTACT_DEPTH}: self-contact {'possible' if ratio >= CONTACT_DEPTH else 'cannot happen'}")
-        else:
-            d["contact"] = Decision(phy.contact == "on", f"[physics] contact = {phy.contact!r}")
-        if self.requested_indenter_radius < MIN_INDENTER_RADIUS:
-            d["indenter"] = Decision(True, (
-                f"the probe; radius {self.requested_indenter_radius:.3g} a is narrower than "
-                f"the lattice: its contact sphere is raised to {MIN_INDENTER_RADIUS:g} a (a "
-                "smaller sphere slips through the mesh)"))
-        else:
-            d["indenter"] = Decision(True, "the probe")
-        return d
-
     # ------------------------------------------------------------------ queries
+    @property
+    def has_sheet(self) -> bool:
+        return self.lattice.n_sheet > 0
+
+    @property
+    def has_liquid(self) -> bool:
+        return self.lattice.n_sheet < self.lattice.n
+
     @property
     def active(self) -> list[str]:
         return [k for k, v in self.decisions.items() if v.on]
@@ -167,30 +132,7 @@ class Scene:
         return None
 
     def build_terms(self) -> list:
-        lat = self.lattice
-        phy = self.config.physics
-        sheet = np.flatnonzero(lat.is_sheet)
-        terms = []
-        for name in self.active:
-            if name == "stretch":
-                terms.append(Stretch(lat.sheet_bonds, self.youngs_2d))
-            elif name == "bending":
-                terms.append(Bending(lat.hinges, self.bending_modulus))
-            elif name == "liquid_springs":
-                terms.append(LiquidSprings(lat.liquid_bonds, 1.0))
-            elif name == "gravity_linear":
-                members = np.arange(lat.n) if phy.gravity_on == "interface" else sheet
-                terms.append(GravityLinear(members, self.weight_density))
-            elif name == "tilted_gravity":
-                tris = lat.triangles if phy.gravity_on == "interface" else lat.sheet_triangles
-                terms.append(TiltedGravity(tris, self.weight_density))
-            elif name == "contact":
-                terms.append(Contact(sheet, lat.sheet_bonds, lat.box, phy.contact_strength,
-                                     phy.contact_cutoff, phy.contact_skin, n_particles=lat.n))
-            elif name == "indenter":
-                terms.append(Indenter(self.indenter_radius, self.indenter_stiffness, depth=0.0,
-                                      max_force=self.max_force))
-        return terms
+        return [TERMS[name].build(self) for name in self.active]
 
     def build_system(self, threads: int | None = None) -> System:
         if threads is None:
@@ -201,15 +143,13 @@ class Scene:
                       is_sheet=lat.is_sheet)
 
     # ------------------------------------------------------------------ numerical controls
-    def omega_max(self, system: System) -> float:
-        return system.omega_max()
-
-    def time_step(self, system: System) -> tuple[float, float]:
-        """(dt, dt_limit): the step used and the stability limit ``2/omega_max``."""
-        limit = 2.0 / system.omega_max()
+    def time_step(self, omega_max: float) -> tuple[float, float]:
+        """(dt, dt_limit) for a system whose terms bound its frequencies by ``omega_max``
+        (:meth:`System.omega_max`): the step used and the stability limit ``2/omega_max``."""
+        limit = 2.0 / omega_max
         dt_cfg = self.config.integrator.dt
         if dt_cfg == "auto":
-            return self.config.integrator.dt_safety / system.omega_max(), limit
+            return self.config.integrator.dt_safety / omega_max, limit
         return float(dt_cfg), limit
 
     def gravity_frequency(self) -> float:
@@ -249,11 +189,3 @@ class Scene:
         for name, dec in self.decisions.items():
             lines.append(f"  {'ON ' if dec.on else 'off'} {name:<15s} {dec.reason}")
         return lines
-
-
-def _forced(value: str, name: str) -> Decision | None:
-    if value == "on":
-        return Decision(True, f"[physics] {name} = 'on'")
-    if value == "off":
-        return Decision(False, f"[physics] {name} = 'off'")
-    return None

@@ -107,7 +107,7 @@ class Simulation:
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
         self.warnings: list[str] = []
-        self.dt, self.dt_limit = scene.time_step(self.system)
+        self.dt, self.dt_limit = scene.time_step(self.system.omega_max())
         ic = self.cfg.integrator
         if ic.dt != "auto" and self.dt >= self.dt_limit:
             from .config import ConfigError

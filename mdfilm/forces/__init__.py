@@ -1,9 +1,15 @@
 """Force terms, one module each; the registry maps physics names to classes.
 
-Adding a term: write ``forces/<name>.py`` with a :class:`~mdfilm.forces.base.Term` subclass
-and add one line here.
+Adding a term is one module and one registry line: write ``forces/<name>.py`` with a
+:class:`~mdfilm.forces.base.Term` subclass that implements the whole interface (``decide``,
+``build``, ``compute``, ``omega2_bound``/``omega2_of``, ``hessian_blocks``, ``lammps``) and
+add it to the ``register`` loop below. Nothing else changes: the scene decides and builds the
+registered terms in the registry's order (the evaluation order and the order of the
+``e_<term>`` columns), the system sums their ``omega^2`` bounds, the preconditioner their
+Hessian blocks, and the LAMMPS export asks each one for its lines or its refusal.
+``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
 """
-from .base import Term
+from .base import Decision, LammpsPart, LammpsRefusal, Term
 from .bending import Bending
 from .contact import Contact
 from .gravity_linear import GravityLinear
@@ -12,10 +18,29 @@ from .liquid_springs import LiquidSprings
 from .stretch import Stretch
 from .tilted_gravity import TiltedGravity
 
-TERMS: dict[str, type[Term]] = {
-    cls.name: cls
-    for cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter)
-}
+#: name -> term class, in evaluation order
+TERMS: dict[str, type[Term]] = {}
 
-__all__ = ["TERMS", "Term", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
+
+def register(cls: type[Term]) -> type[Term]:
+    """Add a term class to the registry (at the end of the evaluation order); returns it, so
+    it can decorate the class. A name already registered is an error."""
+    if not (isinstance(cls, type) and issubclass(cls, Term)):
+        raise TypeError(f"{cls!r} is not a Term subclass")
+    if cls.name in TERMS and TERMS[cls.name] is not cls:
+        raise ValueError(f"a term named {cls.name!r} is already registered")
+    TERMS[cls.name] = cls
+    return cls
+
+
+def unregister(name: str) -> None:
+    """Remove a term class from the registry (tests that register a toy term)."""
+    TERMS.pop(name, None)
+
+
+for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter):
+    register(_cls)
+
+__all__ = ["TERMS", "register", "unregister", "Term", "Decision", "LammpsPart",
+           "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
            "TiltedGravity", "Contact", "Indenter"]

@@ -21,6 +21,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
+#: sqrt(3): the triangular lattice's geometry (row spacing sqrt(3)/2 a, area sqrt(3)/4 a^2)
+SQRT3 = float(np.sqrt(3.0))
+
 
 @nb.njit(inline="always", cache=True)
 def min_image(d, L, invL):
@@ -41,6 +44,29 @@ def add_virial(vbuf, c, i, share, rx, ry, rz, fx, fy, fz):
     vbuf[c, i, 3] += share * rx * fy
     vbuf[c, i, 4] += share * rx * fz
     vbuf[c, i, 5] += share * ry * fz
+
+
+@nb.njit(inline="always", cache=True)
+def add_block(H, p, xx, yy, zz, xy, xz, yz):
+    """Add the symmetric 3x3 block ``[[xx xy xz] [xy yy yz] [xz yz zz]]`` to ``H[p]``
+    (``H`` (N, 3, 3): the diagonal Hessian blocks of :meth:`Term.hessian_blocks`)."""
+    H[p, 0, 0] += xx
+    H[p, 1, 1] += yy
+    H[p, 2, 2] += zz
+    H[p, 0, 1] += xy
+    H[p, 1, 0] += xy
+    H[p, 0, 2] += xz
+    H[p, 2, 0] += xz
+    H[p, 1, 2] += yz
+    H[p, 2, 1] += yz
+
+
+@nb.njit(inline="always", cache=True)
+def add_bond_block(H, p, k_par, k_perp, ex, ey, ez):
+    """``k_par e e^T + k_perp (I - e e^T)`` into ``H[p]`` (a central pair along unit ``e``)."""
+    a = k_par - k_perp
+    add_block(H, p, k_perp + a * ex * ex, k_perp + a * ey * ey, k_perp + a * ez * ez,
+              a * ex * ey, a * ex * ez, a * ey * ez)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -66,3 +92,27 @@ def zero3(buf):
 
 
 DUMMY_VIRIAL = np.zeros((1, 1, 6))
+
+
+@nb.njit(cache=True)
+def bond_hessian(H, pos, box, bonds, k, r0, kt_floor):
+    """Diagonal Hessian blocks of harmonic bonds ``k/2 (r - r0)^2`` into ``H`` (N, 3, 3):
+    ``k`` along the bond, the tension ``k (1 - r0/r)`` (at least ``kt_floor``) across it; a
+    zero rest length gives ``k I``."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for b in range(bonds.shape[0]):
+        i = bonds[b, 0]
+        j = bonds[b, 1]
+        dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
+        dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
+        dz = pos[j, 2] - pos[i, 2]
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if r0 > 0.0 and r > 0.0:
+            kt = max(k * (1.0 - r0 / r), kt_floor)
+            ex, ey, ez = dx / r, dy / r, dz / r
+            add_bond_block(H, i, k, kt, ex, ey, ez)
+            add_bond_block(H, j, k, kt, ex, ey, ez)
+        else:
+            add_block(H, i, k, k, k, 0.0, 0.0, 0.0)
+            add_block(H, j, k, k, k, 0.0, 0.0, 0.0)

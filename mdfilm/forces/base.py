@@ -2,14 +2,69 @@
 
 A term is one physical effect: its parameters (reduced units, see :mod:`mdfilm.units`), the
 topology it acts on, and a numba kernel that returns its energy and adds its forces. A term
-never knows the integrator. The :class:`~mdfilm.system.System` holds the list of active terms
-and calls them in turn into shared per-chunk force buffers.
+never knows the integrator. It also carries everything else about itself, so that adding a
+term is one module and one registry line (:mod:`mdfilm.forces`):
+
+* :meth:`Term.decide` — whether a scene needs it, and why (logged in the run header);
+* :meth:`Term.build` — the term for a scene (reduced units);
+* :meth:`Term.omega2_bound` — its contribution to ``omega_max^2``, the only place such a bound
+  is computed (:meth:`Term.omega2_of` is the same bound from the scene's numbers, before
+  anything is built: for the config's check and the LAMMPS export);
+* :meth:`Term.hessian_blocks` — its 3x3 diagonal Hessian blocks (the preconditioner);
+* :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`.
+
+The base class raises :class:`NotImplementedError` for each of them: a term that lacks one is
+never silently skipped. The :class:`~mdfilm.system.System` holds the list of active terms and
+calls them in turn into shared per-chunk force buffers.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
+
+
+@dataclass
+class Decision:
+    """Whether a scene runs a term (``on``) and the one-line reason that is logged."""
+
+    on: bool
+    reason: str
+
+
+def forced(value: str, name: str) -> Decision | None:
+    """The decision a ``[physics] <name> = "on" | "off"`` switch forces, or None for auto."""
+    if value == "on":
+        return Decision(True, f"[physics] {name} = 'on'")
+    if value == "off":
+        return Decision(False, f"[physics] {name} = 'off'")
+    return None
+
+
+class LammpsRefusal(Exception):
+    """Stock LAMMPS cannot run this term. ``reason`` is one line; ``key``/``value``/
+    ``expected``/``hint`` name the config switch that avoids the term, when there is one."""
+
+    def __init__(self, reason: str, key: str | None = None, value=None,
+                 expected: str = "a scene without this term for a LAMMPS export",
+                 hint: str | None = None):
+        super().__init__(reason)
+        self.reason = reason
+        self.key, self.value, self.expected, self.hint = key, value, expected, hint
+
+
+@dataclass
+class LammpsPart:
+    """A term's translation to stock LAMMPS (reduced units, ``units lj``).
+
+    ``style``: the LAMMPS style that implements it (for the script's header); ``coeffs``: its
+    coefficients (``mdfilm.export_lammps`` writes them); ``energy``: the thermo expression of
+    its energy (a ``force.csv`` column), or None when LAMMPS cannot report it alone."""
+
+    style: str
+    coeffs: dict = field(default_factory=dict)
+    energy: str | None = None
 
 
 class Term:
@@ -24,6 +79,30 @@ class Term:
     name: ClassVar[str] = "term"
     internal: ClassVar[bool] = True
 
+    # -- the scene's questions (classmethods: asked before the term exists) ---------------
+    @classmethod
+    def decide(cls, scene) -> Decision:
+        """Whether ``scene`` (a :class:`~mdfilm.scene.Scene`) needs this term, and why."""
+        raise NotImplementedError(f"{cls.__name__}.decide")
+
+    @classmethod
+    def build(cls, scene) -> "Term":
+        """This term for ``scene`` (topology from its lattice, parameters reduced)."""
+        raise NotImplementedError(f"{cls.__name__}.build")
+
+    @classmethod
+    def omega2_of(cls, params) -> float:
+        """:meth:`omega2_bound` from a scene's reduced numbers (a
+        :class:`~mdfilm.scene.SceneParameters`), before anything is built; 0 when the
+        config's ``[physics]`` switch rules the term out."""
+        raise NotImplementedError(f"{cls.__name__}.omega2_of")
+
+    @classmethod
+    def lammps(cls, scene) -> LammpsPart:
+        """This term in stock LAMMPS, or raise :class:`LammpsRefusal` with the reason."""
+        raise LammpsRefusal(f"stock LAMMPS has no {cls.name!r} term")
+
+    # -- the term's own numbers --------------------------------------------------------
     def compute(self, pos: np.ndarray, box: np.ndarray, fbuf: np.ndarray, ebuf: np.ndarray,
                 vbuf: np.ndarray | None = None) -> float:
         """Add this term's forces into ``fbuf`` and return its energy.
@@ -41,11 +120,17 @@ class Term:
         vbuf : (nchunk, N, 6) float64 or None
             Per-chunk per-particle virial buffers (``gamma a^2``), added to when given.
         """
-        raise NotImplementedError
+        raise NotImplementedError(f"{type(self).__name__}.compute")
 
     def omega2_bound(self) -> float:
         """Upper bound of this term's contribution to ``omega_max^2`` (unit mass, reduced)."""
-        return 0.0
+        raise NotImplementedError(f"{type(self).__name__}.omega2_bound")
+
+    def hessian_blocks(self, pos: np.ndarray, box: np.ndarray, H: np.ndarray) -> None:
+        """Add this term's 3x3 diagonal Hessian blocks ``d^2 U / dr_i dr_i`` (``gamma``) at
+        ``pos`` into ``H`` (N, 3, 3). Exact or a positive estimate (a preconditioner only has
+        to be close); never negative-definite."""
+        raise NotImplementedError(f"{type(self).__name__}.hessian_blocks")
 
     def params(self) -> dict:
         """Parameters for logs, checkpoints and exports (reduced units)."""

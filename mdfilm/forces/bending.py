@@ -12,10 +12,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
-
-SQRT3 = float(np.sqrt(3.0))
+from ._kernels import SQRT3, add_block, add_virial, chunk_bounds, min_image
+from .base import Decision, LammpsPart, Term, forced, virial_args
 
 
 @nb.njit(parallel=True, cache=True)
@@ -119,6 +117,36 @@ def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
         ebuf[c] = e
 
 
+@nb.njit(cache=True)
+def bending_hessian(H, pos, box, hinges, C):
+    """Out-of-plane estimate of each hinge's diagonal blocks: ``theta ~ g . dz`` with
+    ``|g_p| ~ 1/h``, ``h = sqrt(3)/2``, so a block ``C (4/3) n n^T`` on each of the four
+    particles (``n`` the normal of the hinge's first triangle)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    c = C * 4.0 / 3.0
+    for h in range(hinges.shape[0]):
+        i = hinges[h, 0]
+        j = hinges[h, 1]
+        k = hinges[h, 2]
+        ax = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
+        ay = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
+        az = pos[j, 2] - pos[i, 2]
+        bx = min_image(pos[k, 0] - pos[i, 0], Lx, iLx)
+        by = min_image(pos[k, 1] - pos[i, 1], Ly, iLy)
+        bz = pos[k, 2] - pos[i, 2]
+        nx = ay * bz - az * by
+        ny = az * bx - ax * bz
+        nz = ax * by - ay * bx
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if nn == 0.0:
+            continue
+        nx, ny, nz = nx / nn, ny / nn, nz / nn
+        for q in range(4):
+            add_block(H, hinges[h, q], c * nx * nx, c * ny * ny, c * nz * nz, c * nx * ny,
+                      c * nx * nz, c * ny * nz)
+
+
 class Bending(Term):
     """Dihedral bending of the sheet.
 
@@ -136,7 +164,43 @@ class Bending(Term):
     def __init__(self, hinges: np.ndarray, bending_modulus: float):
         self.hinges = np.ascontiguousarray(hinges, dtype=np.int64)
         self.bending_modulus = float(bending_modulus)
-        self.C = 2.0 / SQRT3 * self.bending_modulus
+        self.C = self.hinge_constant(self.bending_modulus)
+
+    @classmethod
+    def decide(cls, scene):
+        B = scene.config.bending_modulus  # J, for the log
+        return forced(scene.config.physics.bending, "bending") or (
+            Decision(True, f"B = {B:.3g} J > 0") if B > 0 and scene.has_sheet
+            else Decision(False, "B = 0"))
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.lattice.hinges, scene.bending_modulus)
+
+    @staticmethod
+    def hinge_constant(bending_modulus: float) -> float:
+        """``C = (2/sqrt(3)) B`` of one hinge (reduced)."""
+        return 2.0 / SQRT3 * bending_modulus
+
+    @staticmethod
+    def bound(C: float) -> float:
+        # Flat hinge: theta ~ g.z with |g_p| = 1/h (h = sqrt(3)/2 the triangle height), so its
+        # z-Hessian is C g g^T. A particle sits in 12 hinges (6 as an edge end, 6 as a wing):
+        # Gershgorin gives omega^2 <= 12 * C (1/h) (4/h) = 64 C (units a = m = 1).
+        return 64.0 * C
+
+    @classmethod
+    def omega2_of(cls, params):
+        if params.config.physics.bending == "off":
+            return 0.0
+        return cls.bound(cls.hinge_constant(params.bending_modulus))
+
+    @classmethod
+    def lammps(cls, scene):
+        # dihedral harmonic: E = K [1 + d cos(n phi)], K = (2/sqrt3) B, d = +1, n = 1
+        return LammpsPart("dihedral_style harmonic",
+                          {"K": cls.hinge_constant(scene.bending_modulus), "d": 1, "n": 1},
+                          "edihed")
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.hinges) == 0 or self.C == 0.0:
@@ -146,10 +210,11 @@ class Bending(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        # Flat hinge: theta ~ g.z with |g_p| = 1/h (h = sqrt(3)/2 the triangle height), so its
-        # z-Hessian is C g g^T. A particle sits in 12 hinges (6 as an edge end, 6 as a wing):
-        # Gershgorin gives omega^2 <= 12 * C (1/h) (4/h) = 64 C (units a = m = 1).
-        return 64.0 * self.C if len(self.hinges) else 0.0
+        return self.bound(self.C) if len(self.hinges) else 0.0
+
+    def hessian_blocks(self, pos, box, H):
+        if self.C > 0:
+            bending_hessian(H, pos, box, self.hinges, self.C)
 
     def params(self):
         return {"bending_modulus": self.bending_modulus, "C": self.C,

@@ -18,8 +18,33 @@ import numpy as np
 from numba import prange
 
 from ..neighbors import NeighborList
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
+from .base import Decision, LammpsPart, Term, virial_args
+
+#: ``[physics] contact = "auto"`` runs contact when ``delta_max >= CONTACT_DEPTH l_curv``:
+#: slopes of order one, regime IV's folds, where the sheet can touch itself; below, wrinkles
+#: have amplitudes far below the spacing and self-contact cannot happen
+CONTACT_DEPTH = 1.0
+
+
+@nb.njit(cache=True)
+def contact_hessian(H, pos, box, pairs, kn):
+    """Normal stiffness ``kn e e^T`` of every listed pair (inside the cut-off or not: it may
+    come into contact before the next rebuild)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for b in range(pairs.shape[0]):
+        i = pairs[b, 0]
+        j = pairs[b, 1]
+        dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
+        dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
+        dz = pos[j, 2] - pos[i, 2]
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if r == 0.0:
+            continue
+        ex, ey, ez = dx / r, dy / r, dz / r
+        add_bond_block(H, i, kn, 0.0, ex, ey, ez)
+        add_bond_block(H, j, kn, 0.0, ex, ey, ez)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -88,6 +113,41 @@ class Contact(Term):
         self.nlist = NeighborList(members, excluded_bonds, box, cutoff, skin,
                                   n_particles=n_particles)
 
+    @classmethod
+    def decide(cls, scene):
+        phy = scene.config.physics
+        if phy.contact != "auto":
+            return Decision(phy.contact == "on", f"[physics] contact = {phy.contact!r}")
+        ratio = scene.max_depth / scene.curvature_length
+        deep = ratio >= CONTACT_DEPTH
+        return Decision(bool(deep and scene.has_sheet),
+                        f"delta_max/l_curv = {ratio:.2f} {'>=' if deep else '<'} "
+                        f"{CONTACT_DEPTH}: self-contact {'possible' if deep else 'cannot happen'}")
+
+    @classmethod
+    def build(cls, scene):
+        lat, phy = scene.lattice, scene.config.physics
+        return cls(np.flatnonzero(lat.is_sheet), lat.sheet_bonds, lat.box, phy.contact_strength,
+                   phy.contact_cutoff, phy.contact_skin, n_particles=lat.n)
+
+    @staticmethod
+    def bound(strength: float, cutoff: float) -> float:
+        # |df/dr| <= pi K_c / r_c per pair; allow six simultaneous contacts per particle
+        return 6.0 * np.pi * strength / cutoff
+
+    @classmethod
+    def omega2_of(cls, params):
+        phy = params.config.physics
+        return 0.0 if phy.contact == "off" else cls.bound(phy.contact_strength, phy.contact_cutoff)
+
+    @classmethod
+    def lammps(cls, scene):
+        # pair soft: E = A [1 + cos(pi r / rc)], A = K_c rc / pi
+        phy = scene.config.physics
+        return LammpsPart("pair_style soft",
+                          {"A": phy.contact_strength * phy.contact_cutoff / np.pi,
+                           "rc": phy.contact_cutoff, "skin": phy.contact_skin}, "epair")
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         self.nlist.update(pos)
         pairs = self.nlist.pairs
@@ -98,8 +158,11 @@ class Contact(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        # |df/dr| <= pi K_c / r_c per pair; allow six simultaneous contacts per particle
-        return 6.0 * np.pi * self.strength / self.cutoff
+        return self.bound(self.strength, self.cutoff)
+
+    def hessian_blocks(self, pos, box, H):
+        self.nlist.update(pos)
+        contact_hessian(H, pos, box, self.nlist.pairs, np.pi * self.strength / self.cutoff)
 
     def params(self):
         return {"strength": self.strength, "cutoff": self.cutoff, "skin": self.nlist.skin}

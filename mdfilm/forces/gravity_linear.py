@@ -12,10 +12,41 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds
-from .base import Term, virial_args
+from ._kernels import SQRT3, add_virial, chunk_bounds
+from .base import Decision, LammpsPart, Term, virial_args
 
-SQRT3 = float(np.sqrt(3.0))
+#: Largest slope linear gravity is chosen for (``[physics] gravity = "auto"``): it over-weights
+#: a tilted element by ``1/cos(theta) - 1 ~ theta^2/2``, 0.5 % at this slope
+TILT_SLOPE = 0.1
+#: ``-Ai'(0)/Ai(0)``: the regime-III slope is ``AIRY_SLOPE delta / l_curv`` at most
+AIRY_SLOPE = 0.7290111
+
+
+def gravity_model(scene) -> tuple[str, str]:
+    """(``"linear"`` | ``"tilted"`` | ``"off"``, why) for a scene: ``auto`` is tilted
+    gravity when the largest slope the geometric model predicts, ``0.729 delta_max / l_curv``
+    (regime III), exceeds :data:`TILT_SLOPE`. The reason also says who feels it."""
+    phy = scene.config.physics
+    g = phy.gravity
+    if g == "auto":
+        slope = AIRY_SLOPE * scene.max_depth / scene.curvature_length
+        if slope > TILT_SLOPE:
+            g, why = "tilted", (f"max slope ~0.729 delta/l_curv = {slope:.2f} > "
+                                f"{TILT_SLOPE}: large slopes")
+        else:
+            g, why = "linear", (f"max slope ~0.729 delta/l_curv = {slope:.3f} <= "
+                                f"{TILT_SLOPE}: small slopes")
+    else:
+        why = f"[physics] gravity = {g!r}"
+    on = "interface" if phy.gravity_on == "interface" else "sheet only"
+    return g, f"{why}; on the {on}"
+
+
+@nb.njit(cache=True)
+def z_hessian(H, members, kz):
+    """``kz`` into the zz block of each member (once per membership)."""
+    for m in range(members.shape[0]):
+        H[members[m], 2, 2] += kz
 
 
 @nb.njit(parallel=True, cache=True)
@@ -63,6 +94,32 @@ class GravityLinear(Term):
         self.area = SQRT3 / 2.0
         self.kg = self.area * self.weight_density
 
+    @classmethod
+    def decide(cls, scene):
+        g, why = gravity_model(scene)
+        return Decision(g == "linear", why)
+
+    @classmethod
+    def build(cls, scene):
+        lat = scene.lattice
+        members = (np.arange(lat.n) if scene.config.physics.gravity_on == "interface"
+                   else np.flatnonzero(lat.is_sheet))
+        return cls(members, scene.weight_density)
+
+    @classmethod
+    def omega2_of(cls, params):
+        if params.config.physics.gravity in ("tilted", "off"):
+            return 0.0
+        return SQRT3 / 2.0 * params.weight_density
+
+    @classmethod
+    def lammps(cls, scene):
+        # fix spring/self: E = K/2 dz^2 (same K as mdfilm's k_g)
+        group = "all" if scene.config.physics.gravity_on == "interface" else "sheet"
+        return LammpsPart("fix spring/self ... z",
+                          {"K": SQRT3 / 2.0 * scene.weight_density, "group": group},
+                          "f_gravity")
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         v, want = virial_args(vbuf)
         gravity_linear_kernel(pos, self.members, self.kg, fbuf, ebuf, v, want)
@@ -74,6 +131,9 @@ class GravityLinear(Term):
 
     def omega2_bound(self):
         return self.kg
+
+    def hessian_blocks(self, pos, box, H):
+        z_hessian(H, self.members, self.kg)
 
     def params(self):
         return {"weight_density": self.weight_density, "k": self.kg,

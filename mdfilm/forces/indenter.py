@@ -13,8 +13,34 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
+from .base import Decision, LammpsPart, Term, virial_args
+
+#: Smallest contact radius of the sphere, in units of a (see
+#: :meth:`mdfilm.scene.SceneParameters.from_config`: a narrower sphere slips through the mesh)
+MIN_INDENTER_RADIUS = 2.0
+
+
+@nb.njit(cache=True)
+def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin):
+    """Diagonal blocks of the sphere: exact for the particles inside (``2 K p`` along the
+    radius, ``K p^2 / r`` across); particles within ``margin`` of it get at least the normal
+    stiffness ``k_floor`` (they may enter it before the next rebuild, and a light particle
+    meeting the stiff sphere would blow up)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    Rm = R + margin
+    for i in range(pos.shape[0]):
+        dz = pos[i, 2] - cz
+        if dz * dz >= Rm * Rm:
+            continue
+        dx = min_image(pos[i, 0] - cx, Lx, iLx)
+        dy = min_image(pos[i, 1] - cy, Ly, iLy)
+        r = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if r >= Rm or r == 0.0:
+            continue
+        p = max(R - r, 0.0)
+        add_bond_block(H, i, max(2.0 * K * p, k_floor), K * p * p / r, dx / r, dy / r, dz / r)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -100,6 +126,35 @@ class Indenter(Term):
         """Last computed ``F = -sum f_z`` (the film pushing the probe up), ``gamma a``."""
         return float(self.reaction[2])
 
+    @classmethod
+    def decide(cls, scene):
+        if scene.requested_indenter_radius < MIN_INDENTER_RADIUS:
+            return Decision(True, (
+                f"the probe; radius {scene.requested_indenter_radius:.3g} a is narrower than "
+                f"the lattice: its contact sphere is raised to {MIN_INDENTER_RADIUS:g} a (a "
+                "smaller sphere slips through the mesh)"))
+        return Decision(True, "the probe")
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.indenter_radius, scene.indenter_stiffness, depth=0.0,
+                   max_force=scene.max_force)
+
+    @staticmethod
+    def bound(stiffness: float, max_force: float) -> float:
+        # d|f|/dr = 2 K p; one particle carrying the whole max force has p = sqrt(F/K)
+        return 2.0 * np.sqrt(stiffness * max(max_force, 0.0))
+
+    @classmethod
+    def omega2_of(cls, params):
+        return cls.bound(params.indenter_stiffness, params.max_force)
+
+    @classmethod
+    def lammps(cls, scene):
+        return LammpsPart("fix indent ... sphere",
+                          {"K": scene.indenter_stiffness, "R": scene.indenter_radius},
+                          "f_indent")
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         nchunk = fbuf.shape[0]
         if self._reac.shape[0] != nchunk:
@@ -111,8 +166,13 @@ class Indenter(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        # d|f|/dr = 2 K p; one particle carrying the whole max force has p = sqrt(F/K)
-        return 2.0 * np.sqrt(self.stiffness * max(self.max_force, 0.0))
+        return self.bound(self.stiffness, self.max_force)
+
+    def hessian_blocks(self, pos, box, H):
+        # normal stiffness of a particle carrying the current reaction (at least 1e-3)
+        k_floor = 2.0 * np.sqrt(self.stiffness * max(abs(self.force), 1e-3))
+        indenter_hessian(H, pos, box, self.cx, self.cy, self.cz, self.radius, self.stiffness,
+                         k_floor, 1.0)
 
     def params(self):
         return {"radius": self.radius, "stiffness": self.stiffness, "depth": self.depth,

@@ -10,10 +10,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
-
-SQRT3 = float(np.sqrt(3.0))
+from ._kernels import SQRT3, add_virial, bond_hessian, chunk_bounds, min_image
+from .base import Decision, LammpsPart, Term, virial_args
 
 
 @nb.njit(parallel=True, cache=True)
@@ -64,6 +62,28 @@ class LiquidSprings(Term):
         self.surface_tension = float(surface_tension)
         self.k = self.surface_tension / SQRT3
 
+    @classmethod
+    def decide(cls, scene):
+        on = scene.has_liquid
+        return Decision(on, "the bath's surface tension" if on else "no liquid particle")
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.lattice.liquid_bonds, 1.0)
+
+    @staticmethod
+    def bound(k: float) -> float:
+        return 6.0 * k  # six springs per particle
+
+    @classmethod
+    def omega2_of(cls, params):
+        return cls.bound(1.0 / SQRT3)
+
+    @classmethod
+    def lammps(cls, scene):
+        return LammpsPart("bond_style harmonic (type 2)", {"K": 0.5 / SQRT3, "r0": 0.0},
+                          "(ebond-c_estretch)")
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
             return 0.0
@@ -72,7 +92,10 @@ class LiquidSprings(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        return 6.0 * self.k if len(self.bonds) else 0.0
+        return self.bound(self.k) if len(self.bonds) else 0.0
+
+    def hessian_blocks(self, pos, box, H):
+        bond_hessian(H, pos, box, self.bonds, self.k, 0.0, 0.0)  # zero rest length: k I
 
     def params(self):
         return {"surface_tension": self.surface_tension, "k": self.k, "n_bonds": len(self.bonds)}

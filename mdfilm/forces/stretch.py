@@ -11,10 +11,14 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import SQRT3, add_virial, bond_hessian, chunk_bounds, min_image
+from .base import Decision, LammpsPart, Term, virial_args
 
-SQRT3 = float(np.sqrt(3.0))
+#: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
+#: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
+#: and a preconditioner built on the unstressed start would leave the out-of-plane direction
+#: far too light)
+TRANSVERSE_FLOOR = 1.0 / SQRT3
 
 
 @nb.njit(parallel=True, cache=True, fastmath=False)
@@ -70,8 +74,39 @@ class Stretch(Term):
     def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length: float = 1.0):
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
         self.youngs_2d = float(youngs_2d)
-        self.k = SQRT3 / 2.0 * self.youngs_2d
+        self.k = self.spring_constant(self.youngs_2d)
         self.rest_length = float(rest_length)
+
+    @classmethod
+    def decide(cls, scene):
+        on = scene.has_sheet
+        return Decision(on, "the film's in-plane elasticity" if on else "no sheet particle")
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.lattice.sheet_bonds, scene.youngs_2d)
+
+    @staticmethod
+    def spring_constant(youngs_2d: float) -> float:
+        """``k = (sqrt(3)/2) Y`` of one bond (reduced)."""
+        return SQRT3 / 2.0 * youngs_2d
+
+    @staticmethod
+    def bound(k: float) -> float:
+        # six springs per particle: omega_max^2 <= 6 k / m (DESIGN; the exact lattice maximum
+        # is 4.5 k/m at the zone corner, so this carries a 1.33 margin)
+        return 6.0 * k
+
+    @classmethod
+    def omega2_of(cls, params):
+        return cls.bound(cls.spring_constant(params.youngs_2d))
+
+    @classmethod
+    def lammps(cls, scene):
+        # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2
+        return LammpsPart("bond_style harmonic (type 1)",
+                          {"K": 0.5 * cls.spring_constant(scene.youngs_2d), "r0": 1.0},
+                          "c_estretch")
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
@@ -81,9 +116,10 @@ class Stretch(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        # six springs per particle: omega_max^2 <= 6 k / m (DESIGN; the exact lattice maximum
-        # is 4.5 k/m at the zone corner, so this carries a 1.33 margin)
-        return 6.0 * self.k if len(self.bonds) else 0.0
+        return self.bound(self.k) if len(self.bonds) else 0.0
+
+    def hessian_blocks(self, pos, box, H):
+        bond_hessian(H, pos, box, self.bonds, self.k, self.rest_length, TRANSVERSE_FLOOR)
 
     def params(self):
         return {"youngs_2d": self.youngs_2d, "k": self.k, "rest_length": self.rest_length,

@@ -14,8 +14,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import SQRT3, add_virial, chunk_bounds, min_image
+from .base import Decision, LammpsRefusal, Term, virial_args
+from .gravity_linear import gravity_model
 
 
 @nb.njit(parallel=True, cache=True)
@@ -87,6 +88,23 @@ def _volume(pos, box, tris):
     return v
 
 
+@nb.njit(cache=True)
+def tilted_hessian(H, pos, box, tris, rg):
+    """zz blocks ``rho g |A| / 9`` per triangle and vertex (``d f_z / dz`` of
+    ``f_z = -(1/3) rho g A zbar``); the in-plane part is second order in z."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for t in range(tris.shape[0]):
+        p1 = tris[t, 0]
+        x2 = min_image(pos[tris[t, 1], 0] - pos[p1, 0], Lx, iLx)
+        y2 = min_image(pos[tris[t, 1], 1] - pos[p1, 1], Ly, iLy)
+        x3 = min_image(pos[tris[t, 2], 0] - pos[p1, 0], Lx, iLx)
+        y3 = min_image(pos[tris[t, 2], 1] - pos[p1, 1], Ly, iLy)
+        A = abs(0.5 * (x2 * y3 - x3 * y2))
+        for q in range(3):
+            H[tris[t, q], 2, 2] += rg * A / 9.0
+
+
 class TiltedGravity(Term):
     """Tilted-triangle gravity.
 
@@ -106,6 +124,45 @@ class TiltedGravity(Term):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.weight_density = float(weight_density)
 
+    @classmethod
+    def decide(cls, scene):
+        g, why = gravity_model(scene)
+        return Decision(g == "tilted", why)
+
+    @classmethod
+    def build(cls, scene):
+        lat = scene.lattice
+        tris = (lat.triangles if scene.config.physics.gravity_on == "interface"
+                else lat.sheet_triangles)
+        return cls(tris, scene.weight_density)
+
+    @staticmethod
+    def bound(weight_density: float) -> float:
+        # f_z = -(1/3) rho g A zbar: d f_z / dz = rho g A / 9 per triangle and vertex, 6
+        # triangles per particle, Gershgorin x3 (three vertices) -> 6 * 3 * (sqrt3/4)/9 rho g;
+        # the in-plane part is second order in z. Bounded by the linear value sqrt(3)/2 rho g.
+        return SQRT3 / 2.0 * weight_density
+
+    @classmethod
+    def omega2_of(cls, params):
+        if params.config.physics.gravity in ("linear", "off"):
+            return 0.0
+        return cls.bound(params.weight_density)
+
+    @classmethod
+    def lammps(cls, scene):
+        g = scene.config.physics.gravity
+        if g == "auto":
+            why = gravity_model(scene)[1]
+            hint = (f'"auto" chose tilted-triangle gravity here ({why.split(";")[0]}); set '
+                    'physics.gravity = "linear" to export with per-particle gravity (it '
+                    "over-weights a tilted element by ~slope^2/2)")
+        else:
+            hint = ('set physics.gravity = "linear" (per-particle gravity, fix spring/self) '
+                    "to export")
+        raise LammpsRefusal("stock LAMMPS has no tilted-triangle gravity", key="physics.gravity",
+                            value=g, expected='"linear" or "off" for a LAMMPS export', hint=hint)
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.triangles) == 0:
             return 0.0
@@ -119,10 +176,10 @@ class TiltedGravity(Term):
         return float(_volume(pos, box, self.triangles))
 
     def omega2_bound(self):
-        # f_z = -(1/3) rho g A zbar: d f_z / dz = rho g A / 9 per triangle and vertex, 6
-        # triangles per particle, Gershgorin x3 (three vertices) -> 6 * 3 * (sqrt3/4)/9 rho g;
-        # the in-plane part is second order in z. Bounded by the linear value sqrt(3)/2 rho g.
-        return float(np.sqrt(3.0) / 2.0 * self.weight_density)
+        return float(self.bound(self.weight_density))
+
+    def hessian_blocks(self, pos, box, H):
+        tilted_hessian(H, pos, box, self.triangles, self.weight_density)
 
     def params(self):
         return {"weight_density": self.weight_density, "n_triangles": len(self.triangles)}
