@@ -33,7 +33,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .forces import _stencil as _S
+from .forces.stencil import kernels as _S
 
 SHEET_FRACTION = 0.2
 YOUNGS_2D = 1000.0
@@ -189,17 +189,17 @@ def measure(scene: BenchScene, threads: int, steps: int = 50, repeats: int = 7,
 def _pass_harness(which, pos, X, NU, ND, GU, GD, TG, F, BT, HM, trow, bc0, bc1, seg_ptr, segs,
                   gw, out, fp, nx, ny, reps):
     """Run one stage of the fused pass over every row ``reps`` times (serial), as
-    :func:`mdfilm.forces._stencil.fused_forces` does, for :func:`profile_passes`."""
+    :func:`mdfilm.forces.stencil.kernels.fused_forces` does, for :func:`profile_passes`."""
     S = _S
-    Lx = fp[0]
-    Ly = fp[1]
+    Lx = fp[_S.P_LX]
+    Ly = fp[_S.P_LY]
     iLx = 1.0 / Lx
     iLy = 1.0 / Ly
     half = ny // 2
     e = 0.0
     acc = np.zeros(5)
     dummy = np.zeros((1, 1, 3))
-    ic = fp[8:13]
+    ic = fp[_S.P_CX:_S.P_K + 1]
     for rep in range(reps):
         for R in range(ny):
             q = R + ny
@@ -208,10 +208,10 @@ def _pass_harness(which, pos, X, NU, ND, GU, GD, TG, F, BT, HM, trow, bc0, bc1, 
                 S._transpose_row(pos, X, nx, (q + 2) % ny, (q + 2) & 3)
             elif which == 1:
                 S._bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q + 1, ny, nx, half, Lx,
-                            Ly, iLx, iLy, fp[5], 0)
+                            Ly, iLx, iLy, fp[_S.P_CB], 0)
             elif which == 2:
                 e += S._bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q, ny, nx, half, Lx,
-                                 Ly, iLx, iLy, fp[5], 1)
+                                 Ly, iLx, iLy, fp[_S.P_CB], 1)
             elif which == 3 or which == 4:
                 for sg in range(seg_ptr[R], seg_ptr[R + 1]):
                     P0 = segs[sg, 0] + 1
@@ -219,14 +219,15 @@ def _pass_harness(which, pos, X, NU, ND, GU, GD, TG, F, BT, HM, trow, bc0, bc1, 
                     kind = segs[sg, 2]
                     if kind == 1 and which == 3:
                         e += S._liquid_run(X, F, TG, q & 3, (q + 1) & 3, (q - 1) & 3, o, P0,
-                                           P1, fp[4], Lx, Ly, iLx, iLy)
+                                           P1, fp[_S.P_KL], Lx, Ly, iLx, iLy)
                     elif kind == 2 and which == 4:
                         a, b = S._mixed_run_bend(X, BT, GU, GD, TG, F, q & 3, (q + 1) & 3,
                                                  (q - 1) & 3, R, q & 3, (q - 1) & 3, 0, 0, o,
-                                                 P0, P1, fp[2], fp[3], fp[4], Lx, Ly, iLx, iLy)
+                                                 P0, P1, fp[_S.P_KS], fp[_S.P_R0], fp[_S.P_KL], Lx, Ly,
+                                                 iLx, iLy)
                         e += a + b
             elif which == 5:
-                eg, hits = S._gravity_row(X, F, gw[R * nx:(R + 1) * nx], fp[6], q & 3, nx, ic,
+                eg, hits = S._gravity_row(X, F, gw[R * nx:(R + 1) * nx], fp[_S.P_KG], q & 3, nx, ic,
                                           True, Lx, Ly, iLx, iLy)
                 if hits > 0:
                     S._indenter_row(X, F, q & 3, nx, ic, Lx, Ly, iLx, iLy, acc)

@@ -1,11 +1,11 @@
 """The simulated system: particles, box and the list of active force terms.
 
 The system holds state (positions, velocities) and composes the terms. :meth:`System.compute`
-evaluates the lattice terms (stretch, liquid springs, bending, linear gravity, indenter) with
-the fused gather kernels of :mod:`mdfilm.forces._stencil` when the topology is the periodic
-lattice's (it always is for scenes built from :mod:`mdfilm.lattice`): one pass per particle,
-no scatter and no reduction. Any other term (contact, tilted gravity, or a term the stencil
-cannot represent) adds into per-chunk scatter buffers through its own
+evaluates the lattice terms (stretch, liquid springs, bending, linear gravity, tilted-triangle
+gravity, indenter) with the fused gather kernels of :mod:`mdfilm.forces.stencil` when the
+topology is the periodic lattice's (it always is for scenes built from :mod:`mdfilm.lattice`):
+one pass per particle, no scatter and no reduction. Any other term (contact, or a term the
+stencil cannot represent) adds into per-chunk scatter buffers through its own
 :meth:`~mdfilm.forces.base.Term.compute`, and the fused pass adds those buffers in as it
 writes the forces. Each term's energy is recorded either way. Integrators and protocols only
 see "a function that fills forces and returns the energy".
@@ -17,7 +17,7 @@ import numpy as np
 from numba import prange
 
 from .forces._kernels import reduce_chunks, zero3
-from .forces._stencil import build_plan
+from .forces.stencil import build_plan
 from .forces.base import Term
 
 

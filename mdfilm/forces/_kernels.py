@@ -33,7 +33,36 @@ def min_image(d, L, invL):
 
 @nb.njit(inline="always", cache=True)
 def chunk_bounds(c, nchunk, n):
+    """``[lo, hi)`` of chunk ``c`` of ``nchunk`` static, contiguous chunks of ``n`` items."""
     return (c * n) // nchunk, ((c + 1) * n) // nchunk
+
+
+@nb.njit(inline="always", cache=True)
+def pair_vector(pos, i, j, Lx, Ly, iLx, iLy):
+    """``r_j - r_i``, minimum-imaged in x and y (z is not periodic)."""
+    return (min_image(pos[j, 0] - pos[i, 0], Lx, iLx), min_image(pos[j, 1] - pos[i, 1], Ly, iLy),
+            pos[j, 2] - pos[i, 2])
+
+
+@nb.njit(inline="always", cache=True)
+def cross(ax, ay, az, bx, by, bz):
+    """``a x b``."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@nb.njit(inline="always", cache=True)
+def scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, fx, fy, fz, want_virial):
+    """Force ``f`` on ``j`` and ``-f`` on ``i`` into chunk ``c``'s buffer; with
+    ``want_virial``, the pair's virial ``d (x) f`` (``d = r_j - r_i``) split between them."""
+    fbuf[c, j, 0] += fx
+    fbuf[c, j, 1] += fy
+    fbuf[c, j, 2] += fz
+    fbuf[c, i, 0] -= fx
+    fbuf[c, i, 1] -= fy
+    fbuf[c, i, 2] -= fz
+    if want_virial:
+        add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
+        add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
 
 
 @nb.njit(inline="always", cache=True)
@@ -104,9 +133,7 @@ def bond_hessian(H, pos, box, bonds, k, r0, kt_floor):
     for b in range(bonds.shape[0]):
         i = bonds[b, 0]
         j = bonds[b, 1]
-        dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-        dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-        dz = pos[j, 2] - pos[i, 2]
+        dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         if r0 > 0.0 and r > 0.0:
             kt = max(k * (1.0 - r0 / r), kt_floor)

@@ -12,8 +12,24 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import SQRT3, add_block, add_virial, chunk_bounds, min_image
+from ._kernels import SQRT3, add_block, chunk_bounds, cross, pair_vector
 from .base import Decision, LammpsPart, Term, forced, virial_args
+
+
+@nb.njit(inline="always", cache=True)
+def hinge_term(n1x, n1y, n1z, n2x, n2y, n2z):
+    """One side of a hinge ``C (1 - n_1 . n_2)``, from the unit normals: (``g``, ``1 - c``)
+    with ``c = n_1 . n_2`` and ``g = n_2 - c n_1``, so that ``C g / |m_1|`` is the energy's
+    gradient with respect to ``m_1`` (``dn = (1 - n n) dm / |m|``). Shared by
+    :func:`bending_kernel` and the fused stencil's G kernels."""
+    c = n1x * n2x + n1y * n2y + n1z * n2z
+    return n2x - c * n1x, n2y - c * n1y, n2z - c * n1z, 1.0 - c
+
+
+@nb.njit(inline="always", cache=True)
+def _unit(mx, my, mz):
+    im = 1.0 / np.sqrt(mx * mx + my * my + mz * mz)
+    return mx * im, my * im, mz * im, im
 
 
 @nb.njit(parallel=True, cache=True)
@@ -32,88 +48,47 @@ def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
             k = hinges[h, 2]
             l = hinges[h, 3]
             # triangle a = (i, j, k): a1 = r_j - r_i, b1 = r_k - r_i
-            a1x = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            a1y = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            a1z = pos[j, 2] - pos[i, 2]
-            b1x = min_image(pos[k, 0] - pos[i, 0], Lx, iLx)
-            b1y = min_image(pos[k, 1] - pos[i, 1], Ly, iLy)
-            b1z = pos[k, 2] - pos[i, 2]
+            a1x, a1y, a1z = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+            b1x, b1y, b1z = pair_vector(pos, i, k, Lx, Ly, iLx, iLy)
             # triangle b = (l, k, j): a2 = r_k - r_l, b2 = r_j - r_l
-            a2x = min_image(pos[k, 0] - pos[l, 0], Lx, iLx)
-            a2y = min_image(pos[k, 1] - pos[l, 1], Ly, iLy)
-            a2z = pos[k, 2] - pos[l, 2]
-            b2x = min_image(pos[j, 0] - pos[l, 0], Lx, iLx)
-            b2y = min_image(pos[j, 1] - pos[l, 1], Ly, iLy)
-            b2z = pos[j, 2] - pos[l, 2]
-            m1x = a1y * b1z - a1z * b1y
-            m1y = a1z * b1x - a1x * b1z
-            m1z = a1x * b1y - a1y * b1x
-            m2x = a2y * b2z - a2z * b2y
-            m2y = a2z * b2x - a2x * b2z
-            m2z = a2x * b2y - a2y * b2x
-            im1 = 1.0 / np.sqrt(m1x * m1x + m1y * m1y + m1z * m1z)
-            im2 = 1.0 / np.sqrt(m2x * m2x + m2y * m2y + m2z * m2z)
-            n1x, n1y, n1z = m1x * im1, m1y * im1, m1z * im1
-            n2x, n2y, n2z = m2x * im2, m2y * im2, m2z * im2
-            cc = n1x * n2x + n1y * n2y + n1z * n2z
-            e += C * (1.0 - cc)
+            a2x, a2y, a2z = pair_vector(pos, l, k, Lx, Ly, iLx, iLy)
+            b2x, b2y, b2z = pair_vector(pos, l, j, Lx, Ly, iLx, iLy)
+            m1x, m1y, m1z = cross(a1x, a1y, a1z, b1x, b1y, b1z)
+            m2x, m2y, m2z = cross(a2x, a2y, a2z, b2x, b2y, b2z)
+            n1x, n1y, n1z, im1 = _unit(m1x, m1y, m1z)
+            n2x, n2y, n2z, im2 = _unit(m2x, m2y, m2z)
             # g1 = C (n2 - c n1)/|m1|, g2 = C (n1 - c n2)/|m2|: forces are C grad(c)
-            g1x = C * (n2x - cc * n1x) * im1
-            g1y = C * (n2y - cc * n1y) * im1
-            g1z = C * (n2z - cc * n1z) * im1
-            g2x = C * (n1x - cc * n2x) * im2
-            g2y = C * (n1y - cc * n2y) * im2
-            g2z = C * (n1z - cc * n2z) * im2
-            # from triangle a: f_j = b1 x g1, f_k = g1 x a1
-            fjx = b1y * g1z - b1z * g1y
-            fjy = b1z * g1x - b1x * g1z
-            fjz = b1x * g1y - b1y * g1x
-            fkx = g1y * a1z - g1z * a1y
-            fky = g1z * a1x - g1x * a1z
-            fkz = g1x * a1y - g1y * a1x
+            g1x, g1y, g1z, ec = hinge_term(n1x, n1y, n1z, n2x, n2y, n2z)
+            g2x, g2y, g2z, _ = hinge_term(n2x, n2y, n2z, n1x, n1y, n1z)
+            e += C * ec
+            s1 = C * im1
+            s2 = C * im2
+            g1x, g1y, g1z = s1 * g1x, s1 * g1y, s1 * g1z
+            g2x, g2y, g2z = s2 * g2x, s2 * g2y, s2 * g2z
+            # from triangle a: f_j = b1 x g1, f_k = g1 x a1; from b: f_k += b2 x g2,
+            # f_j += g2 x a2; f_i and f_l balance their triangle's two
+            fjx, fjy, fjz = cross(b1x, b1y, b1z, g1x, g1y, g1z)
+            fkx, fky, fkz = cross(g1x, g1y, g1z, a1x, a1y, a1z)
             fix, fiy, fiz = -fjx - fkx, -fjy - fky, -fjz - fkz
-            # from triangle b: f_k += b2 x g2, f_j += g2 x a2
-            gkx = b2y * g2z - b2z * g2y
-            gky = b2z * g2x - b2x * g2z
-            gkz = b2x * g2y - b2y * g2x
-            gjx = g2y * a2z - g2z * a2y
-            gjy = g2z * a2x - g2x * a2z
-            gjz = g2x * a2y - g2y * a2x
+            gkx, gky, gkz = cross(b2x, b2y, b2z, g2x, g2y, g2z)
+            gjx, gjy, gjz = cross(g2x, g2y, g2z, a2x, a2y, a2z)
             flx, fly, flz = -gkx - gjx, -gky - gjy, -gkz - gjz
-            fjx += gjx
-            fjy += gjy
-            fjz += gjz
-            fkx += gkx
-            fky += gky
-            fkz += gkz
-            fbuf[c, i, 0] += fix
-            fbuf[c, i, 1] += fiy
-            fbuf[c, i, 2] += fiz
-            fbuf[c, j, 0] += fjx
-            fbuf[c, j, 1] += fjy
-            fbuf[c, j, 2] += fjz
-            fbuf[c, k, 0] += fkx
-            fbuf[c, k, 1] += fky
-            fbuf[c, k, 2] += fkz
-            fbuf[c, l, 0] += flx
-            fbuf[c, l, 1] += fly
-            fbuf[c, l, 2] += flz
+            fjx, fjy, fjz = fjx + gjx, fjy + gjy, fjz + gjz
+            fkx, fky, fkz = fkx + gkx, fky + gky, fkz + gkz
+            for p, fx, fy, fz in ((i, fix, fiy, fiz), (j, fjx, fjy, fjz), (k, fkx, fky, fkz),
+                                  (l, flx, fly, flz)):
+                fbuf[c, p, 0] += fx
+                fbuf[c, p, 1] += fy
+                fbuf[c, p, 2] += fz
             if want_virial:
                 # positions relative to r_i: r_j = a1, r_k = b1, r_l = b1 - a2
                 rlx, rly, rlz = b1x - a2x, b1y - a2y, b1z - a2z
-                wxx = a1x * fjx + b1x * fkx + rlx * flx
-                wyy = a1y * fjy + b1y * fky + rly * fly
-                wzz = a1z * fjz + b1z * fkz + rlz * flz
-                wxy = a1x * fjy + b1x * fky + rlx * fly
-                wxz = a1x * fjz + b1x * fkz + rlx * flz
-                wyz = a1y * fjz + b1y * fkz + rly * flz
+                w = (a1x * fjx + b1x * fkx + rlx * flx, a1y * fjy + b1y * fky + rly * fly,
+                     a1z * fjz + b1z * fkz + rlz * flz, a1x * fjy + b1x * fky + rlx * fly,
+                     a1x * fjz + b1x * fkz + rlx * flz, a1y * fjz + b1y * fkz + rly * flz)
                 for p in (i, j, k, l):
-                    vbuf[c, p, 0] += 0.25 * wxx
-                    vbuf[c, p, 1] += 0.25 * wyy
-                    vbuf[c, p, 2] += 0.25 * wzz
-                    vbuf[c, p, 3] += 0.25 * wxy
-                    vbuf[c, p, 4] += 0.25 * wxz
-                    vbuf[c, p, 5] += 0.25 * wyz
+                    for q in range(6):
+                        vbuf[c, p, q] += 0.25 * w[q]
         ebuf[c] = e
 
 
@@ -129,15 +104,9 @@ def bending_hessian(H, pos, box, hinges, C):
         i = hinges[h, 0]
         j = hinges[h, 1]
         k = hinges[h, 2]
-        ax = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-        ay = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-        az = pos[j, 2] - pos[i, 2]
-        bx = min_image(pos[k, 0] - pos[i, 0], Lx, iLx)
-        by = min_image(pos[k, 1] - pos[i, 1], Ly, iLy)
-        bz = pos[k, 2] - pos[i, 2]
-        nx = ay * bz - az * by
-        ny = az * bx - ax * bz
-        nz = ax * by - ay * bx
+        ax, ay, az = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+        bx, by, bz = pair_vector(pos, i, k, Lx, Ly, iLx, iLy)
+        nx, ny, nz = cross(ax, ay, az, bx, by, bz)
         nn = np.sqrt(nx * nx + ny * ny + nz * nz)
         if nn == 0.0:
             continue

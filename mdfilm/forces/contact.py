@@ -18,7 +18,7 @@ import numpy as np
 from numba import prange
 
 from ..neighbors import NeighborList
-from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
+from ._kernels import add_bond_block, chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 #: ``[physics] contact = "auto"`` runs contact when ``delta_max >= CONTACT_DEPTH l_curv``:
@@ -36,9 +36,7 @@ def contact_hessian(H, pos, box, pairs, kn):
     for b in range(pairs.shape[0]):
         i = pairs[b, 0]
         j = pairs[b, 1]
-        dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-        dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-        dz = pos[j, 2] - pos[i, 2]
+        dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
         r = np.sqrt(dx * dx + dy * dy + dz * dz)
         if r == 0.0:
             continue
@@ -62,25 +60,14 @@ def contact_kernel(pos, box, pairs, Kc, rc, fbuf, ebuf, vbuf, want_virial):
         for b in range(lo, hi):
             i = pairs[b, 0]
             j = pairs[b, 1]
-            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            dz = pos[j, 2] - pos[i, 2]
+            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= rc2:
                 continue
             r = np.sqrt(r2)
             e += A * (1.0 + np.cos(w * r))
             s = Kc * np.sin(w * r) / r if r > 0.0 else 0.0  # repulsive: along +d on j
-            fx, fy, fz = s * dx, s * dy, s * dz
-            fbuf[c, j, 0] += fx
-            fbuf[c, j, 1] += fy
-            fbuf[c, j, 2] += fz
-            fbuf[c, i, 0] -= fx
-            fbuf[c, i, 1] -= fy
-            fbuf[c, i, 2] -= fz
-            if want_virial:
-                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
-                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, s * dx, s * dy, s * dz, want_virial)
         ebuf[c] = e
 
 

@@ -49,6 +49,13 @@ def z_hessian(H, members, kz):
         H[members[m], 2, 2] += kz
 
 
+@nb.njit(inline="always", cache=True)
+def gravity_force(z, kg):
+    """One particle's (``f_z``, energy) ``(-k_g z, k_g z^2 / 2)``. Shared by
+    :func:`gravity_linear_kernel` and the fused stencil."""
+    return -kg * z, 0.5 * kg * z * z
+
+
 @nb.njit(parallel=True, cache=True)
 def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
     nchunk = fbuf.shape[0]
@@ -59,10 +66,11 @@ def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
         for m in range(lo, hi):
             i = members[m]
             z = pos[i, 2]
-            e += 0.5 * kg * z * z
-            fbuf[c, i, 2] -= kg * z
+            fz, en = gravity_force(z, kg)
+            e += en
+            fbuf[c, i, 2] += fz
             if want_virial:  # external: W_i = r_i (x) f_i, absolute positions
-                add_virial(vbuf, c, i, 1.0, pos[i, 0], pos[i, 1], z, 0.0, 0.0, -kg * z)
+                add_virial(vbuf, c, i, 1.0, pos[i, 0], pos[i, 1], z, 0.0, 0.0, fz)
         ebuf[c] = e
 
 

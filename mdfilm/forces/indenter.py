@@ -43,6 +43,16 @@ def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin):
         add_bond_block(H, i, max(2.0 * K * p, k_floor), K * p * p / r, dx / r, dy / r, dz / r)
 
 
+@nb.njit(inline="always", cache=True)
+def indenter_push(r2, radius, K):
+    """A particle at squared distance ``r2 < radius^2`` from the centre: (``s``, energy) with
+    its force ``s d`` (``d`` from the centre; ``|f| = K (R - r)^2``, ``U = K (R - r)^3 / 3``).
+    Shared by :func:`indenter_kernel` and the fused stencil."""
+    r = np.sqrt(r2)
+    p = radius - r
+    return (K * p * p / r if r > 0.0 else 0.0), K * p * p * p / 3.0
+
+
 @nb.njit(parallel=True, cache=True)
 def indenter_kernel(pos, box, cx, cy, cz, radius, K, fbuf, ebuf, reac, vbuf, want_virial):
     """Energy per chunk into ``ebuf``; per-chunk reaction (force on the sphere) into ``reac``."""
@@ -66,10 +76,8 @@ def indenter_kernel(pos, box, cx, cy, cz, radius, K, fbuf, ebuf, reac, vbuf, wan
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= R2:
                 continue
-            r = np.sqrt(r2)
-            p = radius - r
-            e += K * p * p * p / 3.0
-            s = K * p * p / r if r > 0.0 else 0.0
+            s, en = indenter_push(r2, radius, K)
+            e += en
             fx, fy, fz = s * dx, s * dy, s * dz
             fbuf[c, i, 0] += fx
             fbuf[c, i, 1] += fy

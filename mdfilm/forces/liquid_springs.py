@@ -10,8 +10,16 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import SQRT3, add_virial, bond_hessian, chunk_bounds, min_image
+from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
+
+
+@nb.njit(inline="always", cache=True)
+def liquid_bond(r2, k):
+    """One zero-rest-length spring ``k/2 r^2``: (``c``, energy) with the force on the bond's
+    first end ``c d`` (``c = k``, whatever the length). The fused stencil's all-liquid kernel
+    uses it factored: ``f_p = k sum_s d_s``, ``U = (k/2) sum r^2``."""
+    return k, 0.5 * k * r2
 
 
 @nb.njit(parallel=True, cache=True)
@@ -26,20 +34,10 @@ def liquid_springs_kernel(pos, box, bonds, k, fbuf, ebuf, vbuf, want_virial):
         for b in range(lo, hi):
             i = bonds[b, 0]
             j = bonds[b, 1]
-            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            dz = pos[j, 2] - pos[i, 2]
-            e += 0.5 * k * (dx * dx + dy * dy + dz * dz)
-            fx, fy, fz = -k * dx, -k * dy, -k * dz
-            fbuf[c, j, 0] += fx
-            fbuf[c, j, 1] += fy
-            fbuf[c, j, 2] += fz
-            fbuf[c, i, 0] -= fx
-            fbuf[c, i, 1] -= fy
-            fbuf[c, i, 2] -= fz
-            if want_virial:
-                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
-                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+            s, en = liquid_bond(dx * dx + dy * dy + dz * dz, k)
+            e += en
+            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
 
 

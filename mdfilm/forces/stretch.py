@@ -11,7 +11,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import SQRT3, add_virial, bond_hessian, chunk_bounds, min_image
+from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
@@ -19,6 +19,15 @@ from .base import Decision, LammpsPart, Term, virial_args
 #: and a preconditioner built on the unstressed start would leave the out-of-plane direction
 #: far too light)
 TRANSVERSE_FLOOR = 1.0 / SQRT3
+
+
+@nb.njit(inline="always", cache=True)
+def stretch_bond(r2, inv_r, k, r0):
+    """One bond ``k/2 (r - r0)^2`` from ``r^2`` and ``1/r``: (``c``, energy) with the force on
+    the bond's first end ``c d`` (``d`` = second end minus first, ``c = k (r - r0) / r``).
+    Shared by :func:`stretch_kernel` and the fused stencil."""
+    dr = r2 * inv_r - r0
+    return k - k * r0 * inv_r, 0.5 * k * dr * dr
 
 
 @nb.njit(parallel=True, cache=True, fastmath=False)
@@ -34,24 +43,11 @@ def stretch_kernel(pos, box, bonds, k, r0, fbuf, ebuf, vbuf, want_virial):
         for b in range(lo, hi):
             i = bonds[b, 0]
             j = bonds[b, 1]
-            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            dz = pos[j, 2] - pos[i, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            dr = r - r0
-            e += 0.5 * k * dr * dr
-            # force on j along -d/r * k dr; on i the opposite
-            s = -k * dr / r
-            fx, fy, fz = s * dx, s * dy, s * dz
-            fbuf[c, j, 0] += fx
-            fbuf[c, j, 1] += fy
-            fbuf[c, j, 2] += fz
-            fbuf[c, i, 0] -= fx
-            fbuf[c, i, 1] -= fy
-            fbuf[c, i, 2] -= fz
-            if want_virial:
-                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
-                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+            r2 = dx * dx + dy * dy + dz * dz
+            s, en = stretch_bond(r2, 1.0 / np.sqrt(r2), k, r0)
+            e += en
+            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
 
 

@@ -19,13 +19,44 @@ from .base import Decision, LammpsRefusal, Term, virial_args
 from .gravity_linear import gravity_model
 
 
+THIRD = 1.0 / 3.0
+
+
+@nb.njit(inline="always", cache=True)
+def signed_area(x2, y2, x3, y3):
+    """Signed xy area of a triangle from its two edges out of vertex 1 (positive CCW)."""
+    return 0.5 * (x2 * y3 - x3 * y2)
+
+
+@nb.njit(inline="always", cache=True)
+def tilt_coefficients(rg, A, zbar):
+    """One triangle's ``(h, q, U)``: ``h = rho g zbar^2 / 4``, ``q = rho g A zbar / 3``,
+    ``U = rho g A zbar^2 / 2`` (``rg`` = rho g). Its vertices feel :func:`tilt_vertex_force`."""
+    return 0.25 * rg * zbar * zbar, THIRD * rg * A * zbar, 0.5 * rg * A * zbar * zbar
+
+
+@nb.njit(inline="always", cache=True)
+def tilt_vertex_force(vx, vy, h, q):
+    """Force on one vertex of a tilted-gravity triangle, ``(-h v_y, h v_x, -q)``, with ``v``
+    the next vertex minus the previous one (CCW): ``-(1/2) rho g zbar^2 dA/dr`` in plane and
+    ``-dU/dz = -(1/3) rho g A zbar`` along z. Shared by :func:`tilted_gravity_kernel` and the
+    fused stencil."""
+    return -h * vy, h * vx, -q
+
+
+@nb.njit(inline="always", cache=True)
+def triangle_xy(pos, p1, p2, p3, Lx, Ly, iLx, iLy):
+    """In-plane edges ``r_2 - r_1``, ``r_3 - r_1`` (minimum image)."""
+    return (min_image(pos[p2, 0] - pos[p1, 0], Lx, iLx), min_image(pos[p2, 1] - pos[p1, 1], Ly, iLy),
+            min_image(pos[p3, 0] - pos[p1, 0], Lx, iLx), min_image(pos[p3, 1] - pos[p1, 1], Ly, iLy))
+
+
 @nb.njit(parallel=True, cache=True)
 def tilted_gravity_kernel(pos, box, tris, rg, fbuf, ebuf, vbuf, want_virial):
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    third = 1.0 / 3.0
     for c in prange(nchunk):
         lo, hi = chunk_bounds(c, nchunk, nt)
         e = 0.0
@@ -34,39 +65,26 @@ def tilted_gravity_kernel(pos, box, tris, rg, fbuf, ebuf, vbuf, want_virial):
             p2 = tris[t, 1]
             p3 = tris[t, 2]
             # xy relative to vertex 1 (minimum image); z absolute (not periodic)
-            x2 = min_image(pos[p2, 0] - pos[p1, 0], Lx, iLx)
-            y2 = min_image(pos[p2, 1] - pos[p1, 1], Ly, iLy)
-            x3 = min_image(pos[p3, 0] - pos[p1, 0], Lx, iLx)
-            y3 = min_image(pos[p3, 1] - pos[p1, 1], Ly, iLy)
-            A = 0.5 * (x2 * y3 - x3 * y2)
-            zb = (pos[p1, 2] + pos[p2, 2] + pos[p3, 2]) * third
-            e += 0.5 * rg * A * zb * zb
-            h = 0.25 * rg * zb * zb  # (1/2) rho g zbar^2 * (1/2) from dA
-            # dA/dx1 = (y2 - y3)/2 with y1 = 0, etc.
-            f1x = -h * (y2 - y3)
-            f2x = -h * (y3)
-            f3x = -h * (-y2)
-            f1y = -h * (x3 - x2)
-            f2y = -h * (-x3)
-            f3y = -h * (x2)
-            fz = -third * rg * zb * A
-            fbuf[c, p1, 0] += f1x
-            fbuf[c, p1, 1] += f1y
-            fbuf[c, p1, 2] += fz
-            fbuf[c, p2, 0] += f2x
-            fbuf[c, p2, 1] += f2y
-            fbuf[c, p2, 2] += fz
-            fbuf[c, p3, 0] += f3x
-            fbuf[c, p3, 1] += f3y
-            fbuf[c, p3, 2] += fz
+            x2, y2, x3, y3 = triangle_xy(pos, p1, p2, p3, Lx, Ly, iLx, iLy)
+            zb = (pos[p1, 2] + pos[p2, 2] + pos[p3, 2]) * THIRD
+            h, q, en = tilt_coefficients(rg, signed_area(x2, y2, x3, y3), zb)
+            e += en
+            # v = next - previous vertex: r2 - r3, r3 - r1, r1 - r2 (r1 = 0)
+            f1x, f1y, fz = tilt_vertex_force(x2 - x3, y2 - y3, h, q)
+            f2x, f2y, _ = tilt_vertex_force(x3, y3, h, q)
+            f3x, f3y, _ = tilt_vertex_force(-x2, -y2, h, q)
+            for p, fx, fy in ((p1, f1x, f1y), (p2, f2x, f2y), (p3, f3x, f3y)):
+                fbuf[c, p, 0] += fx
+                fbuf[c, p, 1] += fy
+                fbuf[c, p, 2] += fz
             if want_virial:
                 # external field: W = sum_k r_k f_k with absolute (unwrapped) positions, split
                 # equally; the membrane-stress analysis leaves external terms out
                 x1, y1, z1 = pos[p1, 0], pos[p1, 1], pos[p1, 2]
                 for p in (p1, p2, p3):
-                    add_virial(vbuf, c, p, third, x1, y1, z1, f1x, f1y, fz)
-                    add_virial(vbuf, c, p, third, x1 + x2, y1 + y2, pos[p2, 2], f2x, f2y, fz)
-                    add_virial(vbuf, c, p, third, x1 + x3, y1 + y3, pos[p3, 2], f3x, f3y, fz)
+                    add_virial(vbuf, c, p, THIRD, x1, y1, z1, f1x, f1y, fz)
+                    add_virial(vbuf, c, p, THIRD, x1 + x2, y1 + y2, pos[p2, 2], f2x, f2y, fz)
+                    add_virial(vbuf, c, p, THIRD, x1 + x3, y1 + y3, pos[p3, 2], f3x, f3y, fz)
         ebuf[c] = e
 
 
@@ -79,11 +97,8 @@ def _volume(pos, box, tris):
         p1 = tris[t, 0]
         p2 = tris[t, 1]
         p3 = tris[t, 2]
-        x2 = min_image(pos[p2, 0] - pos[p1, 0], Lx, iLx)
-        y2 = min_image(pos[p2, 1] - pos[p1, 1], Ly, iLy)
-        x3 = min_image(pos[p3, 0] - pos[p1, 0], Lx, iLx)
-        y3 = min_image(pos[p3, 1] - pos[p1, 1], Ly, iLy)
-        A = 0.5 * (x2 * y3 - x3 * y2)
+        x2, y2, x3, y3 = triangle_xy(pos, p1, p2, p3, Lx, Ly, iLx, iLy)
+        A = signed_area(x2, y2, x3, y3)
         v -= A * (pos[p1, 2] + pos[p2, 2] + pos[p3, 2]) / 3.0
     return v
 
@@ -95,12 +110,8 @@ def tilted_hessian(H, pos, box, tris, rg):
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     for t in range(tris.shape[0]):
-        p1 = tris[t, 0]
-        x2 = min_image(pos[tris[t, 1], 0] - pos[p1, 0], Lx, iLx)
-        y2 = min_image(pos[tris[t, 1], 1] - pos[p1, 1], Ly, iLy)
-        x3 = min_image(pos[tris[t, 2], 0] - pos[p1, 0], Lx, iLx)
-        y3 = min_image(pos[tris[t, 2], 1] - pos[p1, 1], Ly, iLy)
-        A = abs(0.5 * (x2 * y3 - x3 * y2))
+        x2, y2, x3, y3 = triangle_xy(pos, tris[t, 0], tris[t, 1], tris[t, 2], Lx, Ly, iLx, iLy)
+        A = abs(signed_area(x2, y2, x3, y3))
         for q in range(3):
             H[tris[t, q], 2, 2] += rg * A / 9.0
 

@@ -65,7 +65,13 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-SQRT3 = float(np.sqrt(3.0))
+from .._kernels import cross, min_image
+from ..bending import hinge_term
+from ..gravity_linear import gravity_force
+from ..indenter import indenter_push
+from ..liquid_springs import liquid_bond
+from ..stretch import stretch_bond
+from ..tilted_gravity import THIRD, signed_area, tilt_coefficients, tilt_vertex_force
 
 
 def _register_noalias() -> bool:
@@ -103,15 +109,21 @@ BT_NONE, BT_STRETCH, BT_LIQUID = 0, 1, 2
 # energy slots in the per-chunk energy buffer
 E_STRETCH, E_LIQUID, E_BENDING, E_GRAVITY, E_INDENTER, E_TILTED = 0, 1, 2, 3, 4, 5
 NE_SLOTS = 6
+#: the parameter record of :func:`fused_forces`, a float64 vector with these named slots (set
+#: by :meth:`StencilPlan.run` from the terms; the ``*_ON`` slots are 1.0 or 0.0). The
+#: indenter's five are contiguous (``fp[P_CX:P_K + 1]``, read by the row kernels as ``ic``).
+(P_LX, P_LY, P_KS, P_R0, P_KL, P_CB, P_KG, P_IND_ON, P_CX, P_CY, P_CZ, P_RADIUS, P_K, P_BEND_ON,
+ P_RHO_G, P_TILT_ON) = range(16)
+N_PARAMS = 16
+#: indices into ``ic = fp[P_CX:P_K + 1]``
+IC_CX, IC_CY, IC_CZ, IC_RADIUS, IC_K = range(5)
+#: per-chunk accumulator slots (a 16-double row per chunk, 128 bytes: no false sharing)
+A_GRAVITY, A_INDENTER, A_RX, A_RY, A_RZ = range(5)
+N_ACC = 16
 
 
 # ---------------------------------------------------------------------------------------------
 # small helpers
-@nb.njit(inline="always", cache=True)
-def _mi(d, L, iL):
-    return d - L * np.floor(d * iL + 0.5)
-
-
 @nb.njit(inline="always", cache=True)
 def _rsqrt(x):
     """``1/sqrt(x)`` to ~2 ulp: the float32 hardware estimate (vrsqrt14ps + one Newton step
@@ -138,11 +150,6 @@ PAD = VSTEP + 8
 @nb.njit(inline="always", cache=True)
 def _rounded(n):
     return ((n + VSTEP - 1) // VSTEP) * VSTEP
-
-
-@nb.njit(inline="always", cache=True)
-def _bounds(c, nchunk, n):
-    return (c * n) // nchunk, ((c + 1) * n) // nchunk
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,14 +199,14 @@ def _normals_row(X, NU, ND, R, Ru, t, o, P0, P1, Lx, Ly, iLx, iLy):
         x0 = rx[k + 1]
         y0 = ry[k + 1]
         z0 = rz[k + 1]
-        ex = _mi(rx[k + 2] - x0, Lx, iLx)
-        ey = _mi(ry[k + 2] - y0, Ly, iLy)
+        ex = min_image(rx[k + 2] - x0, Lx, iLx)
+        ey = min_image(ry[k + 2] - y0, Ly, iLy)
         ez = rz[k + 2] - z0
-        ax = _mi(ux[k + 1] - x0, Lx, iLx)  # NE
-        ay = _mi(uy[k + 1] - y0, Ly, iLy)
+        ax = min_image(ux[k + 1] - x0, Lx, iLx)  # NE
+        ay = min_image(uy[k + 1] - y0, Ly, iLy)
         az = uz[k + 1] - z0
-        bx = _mi(ux[k] - x0, Lx, iLx)      # NW
-        by = _mi(uy[k] - y0, Ly, iLy)
+        bx = min_image(ux[k] - x0, Lx, iLx)      # NW
+        by = min_image(uy[k] - y0, Ly, iLy)
         bz = uz[k] - z0
         # up = (p, E, NE): m = e x a
         mx = ey * az - ez * ay
@@ -225,9 +232,10 @@ def _normals_row(X, NU, ND, R, Ru, t, o, P0, P1, Lx, Ly, iLx, iLy):
 # per-triangle gradient vectors G
 @nb.njit(inline="always", cache=True)
 def _hinge_term(on, n1x, n1y, n1z, qx, qy, qz):
-    c = n1x * qx + n1y * qy + n1z * qz
-    return ((qx - c * n1x) if on else 0.0, (qy - c * n1y) if on else 0.0,
-            (qz - c * n1z) if on else 0.0, (1.0 - c) if on else 0.0)
+    """:func:`~mdfilm.forces.bending.hinge_term` of a triangle (normal ``n1``) and its edge
+    neighbour (normal ``q``), zero where that hinge is not in the term (``on`` false)."""
+    gx, gy, gz, e = hinge_term(n1x, n1y, n1z, qx, qy, qz)
+    return (gx if on else 0.0), (gy if on else 0.0), (gz if on else 0.0), (e if on else 0.0)
 
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
@@ -320,76 +328,81 @@ def _ghost_copy(A, t, nx):
 # per-particle forces of one row into the row buffer F[3, W]
 @nb.njit(inline="always", cache=True)
 def _tilt_add(sx, sy, sz, vx, vy, h, q):
-    """Force on a vertex of a tilted-gravity triangle: ``-h (v_y, -v_x)`` in plane (``v`` the
-    next vertex minus the previous one), ``-q`` in z."""
-    return sx - h * vy, sy + h * vx, sz - q
+    """``s +`` :func:`~mdfilm.forces.tilted_gravity.tilt_vertex_force` (``v`` the next
+    vertex minus the previous one)."""
+    fx, fy, fz = tilt_vertex_force(vx, vy, h, q)
+    return sx + fx, sy + fy, sz + fz
+
+
+@nb.njit(inline="always", cache=True)
+def _bond_vectors(rx, ry, rz, ux, uy, uz, dx, dy, dz, k, Lx, Ly, iLx, iLy):
+    """The six bond vectors ``d_s = r_s - r_p`` of column ``k`` (views of this row ``r``, the
+    row above ``u`` and below ``d``, as the row kernels take them), in slot order E, NE, NW,
+    W, SW, SE: 18 numbers ``(x, y, z)`` per slot, minimum-imaged in x and y."""
+    xi = rx[k + 1]
+    yi = ry[k + 1]
+    zi = rz[k + 1]
+    return (min_image(rx[k + 2] - xi, Lx, iLx), min_image(ry[k + 2] - yi, Ly, iLy), rz[k + 2] - zi,
+            min_image(ux[k + 1] - xi, Lx, iLx), min_image(uy[k + 1] - yi, Ly, iLy), uz[k + 1] - zi,
+            min_image(ux[k] - xi, Lx, iLx), min_image(uy[k] - yi, Ly, iLy), uz[k] - zi,
+            min_image(rx[k] - xi, Lx, iLx), min_image(ry[k] - yi, Ly, iLy), rz[k] - zi,
+            min_image(dx[k] - xi, Lx, iLx), min_image(dy[k] - yi, Ly, iLy), dz[k] - zi,
+            min_image(dx[k + 1] - xi, Lx, iLx), min_image(dy[k + 1] - yi, Ly, iLy),
+            dz[k + 1] - zi)
+
+
+@nb.njit(inline="always", cache=True)
+def _tilt_six(sx, sy, sz, ex, ey, nex, ney, nwx, nwy, wx, wy, swx, swy, sex, sey, hu, qu, hd, qd,
+              hu1, qu1, hd1, qd1, k):
+    """``s +`` the tilted-gravity forces of the particle's six triangles: up(p) = (p, E, NE),
+    down(p) = (p, NE, NW), up(W) = (W, p, NW) (this row's (h, q) at ``[k + 1]``, ``[k]``),
+    down(SW) = (SW, p, W), up(SW) = (SW, SE, p), down(SE) = (SE, E, p) (the row below's, at
+    ``[k]``, ``[k + 1]``); ``v`` of each is the in-plane difference of the particle's two
+    bond vectors in that triangle."""
+    sx, sy, sz = _tilt_add(sx, sy, sz, ex - nex, ey - ney, hu[k + 1], qu[k + 1])
+    sx, sy, sz = _tilt_add(sx, sy, sz, nex - nwx, ney - nwy, hd[k + 1], qd[k + 1])
+    sx, sy, sz = _tilt_add(sx, sy, sz, nwx - wx, nwy - wy, hu[k], qu[k])
+    sx, sy, sz = _tilt_add(sx, sy, sz, wx - swx, wy - swy, hd1[k], qd1[k])
+    sx, sy, sz = _tilt_add(sx, sy, sz, swx - sex, swy - sey, hu1[k], qu1[k])
+    return _tilt_add(sx, sy, sz, sex - ex, sey - ey, hd1[k + 1], qd1[k + 1])
+
+
+@nb.njit(inline="always", cache=True)
+def _tilt_views(TG, t0, t1, b, o):
+    """(h, q) views of the up and down triangles of this row (``TG[:, t0]``) and of the row
+    below (``TG[:, t1]``), aligned as :func:`_tilt_six` reads them."""
+    return (TG[0, t0, b:], TG[1, t0, b:], TG[2, t0, b:], TG[3, t0, b:],
+            TG[0, t1, b + o:], TG[1, t1, b + o:], TG[2, t1, b + o:], TG[3, t1, b + o:])
 
 
 @nb.njit(inline="always", cache=True)
 def _liquid_body(X, F, TG, R, Ru, Rd, t0, t1, o, P0, P1, kl, Lx, Ly, iLx, iLy, tilt):
-    """All six bonds liquid springs: ``f = kl sum_s d_s``, plus (``tilt``) the tilted-gravity
-    forces of the six triangles (``TG[:, t0]`` this row's, ``TG[:, t1]`` the row below's:
-    :func:`_tilt_row`); returns the energy of the bonds E, NE, NW (each bond once)."""
+    """All six bonds liquid springs (:func:`~mdfilm.forces.liquid_springs.liquid_bond`
+    factored: ``f = kl sum_s d_s``), plus (``tilt``) the tilted-gravity forces of the six
+    triangles (``TG[:, t0]`` this row's, ``TG[:, t1]`` the row below's: :func:`_tilt_row`);
+    returns the energy of the bonds E, NE, NW (each bond once)."""
     b = P0 - 1
-    rx = X[0, R, b:]
-    ry = X[1, R, b:]
-    rz = X[2, R, b:]
-    ux = X[0, Ru, b + o:]
-    uy = X[1, Ru, b + o:]
-    uz = X[2, Ru, b + o:]
-    dx = X[0, Rd, b + o:]
-    dy = X[1, Rd, b + o:]
-    dz = X[2, Rd, b + o:]
-    hu = TG[0, t0, b:]
-    qu = TG[1, t0, b:]
-    hd = TG[2, t0, b:]
-    qd = TG[3, t0, b:]
-    hu1 = TG[0, t1, b + o:]
-    qu1 = TG[1, t1, b + o:]
-    hd1 = TG[2, t1, b + o:]
-    qd1 = TG[3, t1, b + o:]
-    fx = F[0, P0:]
-    fy = F[1, P0:]
-    fz = F[2, P0:]
+    rx, ry, rz = X[0, R, b:], X[1, R, b:], X[2, R, b:]
+    ux, uy, uz = X[0, Ru, b + o:], X[1, Ru, b + o:], X[2, Ru, b + o:]
+    dx, dy, dz = X[0, Rd, b + o:], X[1, Rd, b + o:], X[2, Rd, b + o:]
+    hu, qu, hd, qd, hu1, qu1, hd1, qd1 = _tilt_views(TG, t0, t1, b, o)
+    fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     e = 0.0
     nv = P1 - P0
     for k in range(_rounded(nv)):
-        xi = rx[k + 1]
-        a0 = _mi(rx[k + 2] - xi, Lx, iLx)  # E
-        a1 = _mi(ux[k + 1] - xi, Lx, iLx)  # NE
-        a2 = _mi(ux[k] - xi, Lx, iLx)      # NW
-        a3 = _mi(rx[k] - xi, Lx, iLx)      # W
-        a4 = _mi(dx[k] - xi, Lx, iLx)      # SW
-        a5 = _mi(dx[k + 1] - xi, Lx, iLx)  # SE
-        yi = ry[k + 1]
-        b0 = _mi(ry[k + 2] - yi, Ly, iLy)
-        b1 = _mi(uy[k + 1] - yi, Ly, iLy)
-        b2 = _mi(uy[k] - yi, Ly, iLy)
-        b3 = _mi(ry[k] - yi, Ly, iLy)
-        b4 = _mi(dy[k] - yi, Ly, iLy)
-        b5 = _mi(dy[k + 1] - yi, Ly, iLy)
-        zi = rz[k + 1]
-        c0 = rz[k + 2] - zi
-        c1 = uz[k + 1] - zi
-        c2 = uz[k] - zi
-        c3 = rz[k] - zi
-        c4 = dz[k] - zi
-        c5 = dz[k + 1] - zi
-        sx = kl * (((a0 + a1) + (a2 + a3)) + (a4 + a5))
-        sy = kl * (((b0 + b1) + (b2 + b3)) + (b4 + b5))
-        sz = kl * (((c0 + c1) + (c2 + c3)) + (c4 + c5))
+        (ex, ey, ez, nex, ney, nez, nwx, nwy, nwz, wx, wy, wz, swx, swy, swz, sex, sey,
+         sez) = _bond_vectors(rx, ry, rz, ux, uy, uz, dx, dy, dz, k, Lx, Ly, iLx, iLy)
+        sx = kl * (((ex + nex) + (nwx + wx)) + (swx + sex))
+        sy = kl * (((ey + ney) + (nwy + wy)) + (swy + sey))
+        sz = kl * (((ez + nez) + (nwz + wz)) + (swz + sez))
         if tilt:
-            sx, sy, sz = _tilt_add(sx, sy, sz, a0 - a1, b0 - b1, hu[k + 1], qu[k + 1])
-            sx, sy, sz = _tilt_add(sx, sy, sz, a1 - a2, b1 - b2, hd[k + 1], qd[k + 1])
-            sx, sy, sz = _tilt_add(sx, sy, sz, a2 - a3, b2 - b3, hu[k], qu[k])
-            sx, sy, sz = _tilt_add(sx, sy, sz, a3 - a4, b3 - b4, hd1[k], qd1[k])
-            sx, sy, sz = _tilt_add(sx, sy, sz, a4 - a5, b4 - b5, hu1[k], qu1[k])
-            sx, sy, sz = _tilt_add(sx, sy, sz, a5 - a0, b5 - b0, hd1[k + 1], qd1[k + 1])
+            sx, sy, sz = _tilt_six(sx, sy, sz, ex, ey, nex, ney, nwx, nwy, wx, wy, swx, swy,
+                                   sex, sey, hu, qu, hd, qd, hu1, qu1, hd1, qd1, k)
         fx[k] = sx
         fy[k] = sy
         fz[k] = sz
-        en = ((a0 * a0 + a1 * a1 + a2 * a2) + (b0 * b0 + b1 * b1 + b2 * b2)
-              + (c0 * c0 + c1 * c1 + c2 * c2))
+        en = ((ex * ex + nex * nex + nwx * nwx) + (ey * ey + ney * ney + nwy * nwy)
+              + (ez * ez + nez * nez + nwz * nwz))
         e += en if k < nv else 0.0
     return 0.5 * kl * e
 
@@ -409,19 +422,36 @@ def _liquid_run_tilt(X, F, TG, R, Ru, Rd, t0, t1, o, P0, P1, kl, Lx, Ly, iLx, iL
 @nb.njit(inline="always", cache=True)
 def _bond_coef(t, r2, ks, r0, kl):
     """(force coefficient along d, stretch energy, liquid energy) of one bond of type t seen
-    from one end."""
-    y = _rsqrt(r2)
-    dr = r2 * y - r0
-    cs = ks - ks * r0 * y  # ks (r - r0) / r
-    coef = cs if t == 1 else (kl if t == 2 else 0.0)
-    en = (0.5 * ks * dr * dr) if t == 1 else 0.0
-    el = (0.5 * kl * r2) if t == 2 else 0.0
-    return coef, en, el
+    from one end: :func:`~mdfilm.forces.stretch.stretch_bond` or
+    :func:`~mdfilm.forces.liquid_springs.liquid_bond`."""
+    cs, es = stretch_bond(r2, _rsqrt(r2), ks, r0)
+    cl, el = liquid_bond(r2, kl)
+    coef = cs if t == BT_STRETCH else (cl if t == BT_LIQUID else 0.0)
+    return coef, (es if t == BT_STRETCH else 0.0), (el if t == BT_LIQUID else 0.0)
 
 
 @nb.njit(inline="always", cache=True)
 def _cross_add(sx, sy, sz, ax, ay, az, gx, gy, gz):
-    return sx + (ay * gz - az * gy), sy + (az * gx - ax * gz), sz + (ax * gy - ay * gx)
+    cx, cy, cz = cross(ax, ay, az, gx, gy, gz)
+    return sx + cx, sy + cy, sz + cz
+
+
+@nb.njit(inline="always", cache=True)
+def _bond_sum(btr, k, ks, r0, kl, ex, ey, ez, nex, ney, nez, nwx, nwy, nwz, wx, wy, wz, swx,
+              swy, swz, sex, sey, sez):
+    """``f_p = sum_s coef_s d_s`` over the six slots (slot s's bond type: bits 2s, 2s+1 of
+    ``btr[k]``) and the (stretch, liquid) energies of the bonds E, NE, NW (each bond once)."""
+    bt = np.int32(btr[k])
+    c0, en0, eq0 = _bond_coef(bt & 3, ex * ex + ey * ey + ez * ez, ks, r0, kl)
+    c1, en1, eq1 = _bond_coef((bt >> 2) & 3, nex * nex + ney * ney + nez * nez, ks, r0, kl)
+    c2, en2, eq2 = _bond_coef((bt >> 4) & 3, nwx * nwx + nwy * nwy + nwz * nwz, ks, r0, kl)
+    c3, _, _ = _bond_coef((bt >> 6) & 3, wx * wx + wy * wy + wz * wz, ks, r0, kl)
+    c4, _, _ = _bond_coef((bt >> 8) & 3, swx * swx + swy * swy + swz * swz, ks, r0, kl)
+    c5, _, _ = _bond_coef((bt >> 10) & 3, sex * sex + sey * sey + sez * sez, ks, r0, kl)
+    return (((c0 * ex + c1 * nex) + (c2 * nwx + c3 * wx)) + (c4 * swx + c5 * sex),
+            ((c0 * ey + c1 * ney) + (c2 * nwy + c3 * wy)) + (c4 * swy + c5 * sey),
+            ((c0 * ez + c1 * nez) + (c2 * nwz + c3 * wz)) + (c4 * swz + c5 * sez),
+            (en0 + en1) + en2, (eq0 + eq1) + eq2)
 
 
 @nb.njit(inline="always", cache=True, fastmath=FASTMATH, error_model="numpy")
@@ -431,81 +461,27 @@ def _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, 
     below's) when ``bend``, tilted gravity from TG (rows s0, s1) when ``tilt``. Returns
     (stretch energy, liquid energy) of the bonds E, NE, NW."""
     b = P0 - 1
-    rx = X[0, R, b:]
-    ry = X[1, R, b:]
-    rz = X[2, R, b:]
-    ux = X[0, Ru, b + o:]
-    uy = X[1, Ru, b + o:]
-    uz = X[2, Ru, b + o:]
-    dx = X[0, Rd, b + o:]
-    dy = X[1, Rd, b + o:]
-    dz = X[2, Rd, b + o:]
+    rx, ry, rz = X[0, R, b:], X[1, R, b:], X[2, R, b:]
+    ux, uy, uz = X[0, Ru, b + o:], X[1, Ru, b + o:], X[2, Ru, b + o:]
+    dx, dy, dz = X[0, Rd, b + o:], X[1, Rd, b + o:], X[2, Rd, b + o:]
     btr = BT[Rb, P0:]
     # G of this row's triangles (up(p), down(p) at P -> [k+1], up(W) at P-1 -> [k]) and of
     # the row below's (down(SW), up(SW) at P+o-1 -> [k], down(SE) at P+o -> [k+1])
-    gux = GU[0, t0, b:]
-    guy = GU[1, t0, b:]
-    guz = GU[2, t0, b:]
-    gdx = GD[0, t0, b:]
-    gdy = GD[1, t0, b:]
-    gdz = GD[2, t0, b:]
-    hux = GU[0, t1, b + o:]
-    huy = GU[1, t1, b + o:]
-    huz = GU[2, t1, b + o:]
-    hdx = GD[0, t1, b + o:]
-    hdy = GD[1, t1, b + o:]
-    hdz = GD[2, t1, b + o:]
-    thu = TG[0, s0, b:]
-    tqu = TG[1, s0, b:]
-    thd = TG[2, s0, b:]
-    tqd = TG[3, s0, b:]
-    thu1 = TG[0, s1, b + o:]
-    tqu1 = TG[1, s1, b + o:]
-    thd1 = TG[2, s1, b + o:]
-    tqd1 = TG[3, s1, b + o:]
-    fx = F[0, P0:]
-    fy = F[1, P0:]
-    fz = F[2, P0:]
+    gux, guy, guz = GU[0, t0, b:], GU[1, t0, b:], GU[2, t0, b:]
+    gdx, gdy, gdz = GD[0, t0, b:], GD[1, t0, b:], GD[2, t0, b:]
+    hux, huy, huz = GU[0, t1, b + o:], GU[1, t1, b + o:], GU[2, t1, b + o:]
+    hdx, hdy, hdz = GD[0, t1, b + o:], GD[1, t1, b + o:], GD[2, t1, b + o:]
+    thu, tqu, thd, tqd, thu1, tqu1, thd1, tqd1 = _tilt_views(TG, s0, s1, b, o)
+    fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     es = 0.0
     el = 0.0
     for k in range(P1 - P0):
-        xi = rx[k + 1]
-        yi = ry[k + 1]
-        zi = rz[k + 1]
-        # the six bond vectors d_s = r_s - r_p
-        ex = _mi(rx[k + 2] - xi, Lx, iLx)
-        ey = _mi(ry[k + 2] - yi, Ly, iLy)
-        ez = rz[k + 2] - zi
-        nex = _mi(ux[k + 1] - xi, Lx, iLx)
-        ney = _mi(uy[k + 1] - yi, Ly, iLy)
-        nez = uz[k + 1] - zi
-        nwx = _mi(ux[k] - xi, Lx, iLx)
-        nwy = _mi(uy[k] - yi, Ly, iLy)
-        nwz = uz[k] - zi
-        wx = _mi(rx[k] - xi, Lx, iLx)
-        wy = _mi(ry[k] - yi, Ly, iLy)
-        wz = rz[k] - zi
-        swx = _mi(dx[k] - xi, Lx, iLx)
-        swy = _mi(dy[k] - yi, Ly, iLy)
-        swz = dz[k] - zi
-        sex = _mi(dx[k + 1] - xi, Lx, iLx)
-        sey = _mi(dy[k + 1] - yi, Ly, iLy)
-        sez = dz[k + 1] - zi
-        # bonds: f_p = sum_s coef_s d_s; slot s's type is bits 2s, 2s+1 of BT
-        bt = np.int32(btr[k])
-        c0, en0, eq0 = _bond_coef(bt & 3, ex * ex + ey * ey + ez * ez, ks, r0, kl)
-        c1, en1, eq1 = _bond_coef((bt >> 2) & 3, nex * nex + ney * ney + nez * nez, ks, r0,
-                                  kl)
-        c2, en2, eq2 = _bond_coef((bt >> 4) & 3, nwx * nwx + nwy * nwy + nwz * nwz, ks, r0,
-                                  kl)
-        es += (en0 + en1) + en2
-        el += (eq0 + eq1) + eq2
-        c3, en, eq = _bond_coef((bt >> 6) & 3, wx * wx + wy * wy + wz * wz, ks, r0, kl)
-        c4, en, eq = _bond_coef((bt >> 8) & 3, swx * swx + swy * swy + swz * swz, ks, r0, kl)
-        c5, en, eq = _bond_coef((bt >> 10) & 3, sex * sex + sey * sey + sez * sez, ks, r0, kl)
-        sfx = ((c0 * ex + c1 * nex) + (c2 * nwx + c3 * wx)) + (c4 * swx + c5 * sex)
-        sfy = ((c0 * ey + c1 * ney) + (c2 * nwy + c3 * wy)) + (c4 * swy + c5 * sey)
-        sfz = ((c0 * ez + c1 * nez) + (c2 * nwz + c3 * wz)) + (c4 * swz + c5 * sez)
+        (ex, ey, ez, nex, ney, nez, nwx, nwy, nwz, wx, wy, wz, swx, swy, swz, sex, sey,
+         sez) = _bond_vectors(rx, ry, rz, ux, uy, uz, dx, dy, dz, k, Lx, Ly, iLx, iLy)
+        sfx, sfy, sfz, e1, e2 = _bond_sum(btr, k, ks, r0, kl, ex, ey, ez, nex, ney, nez, nwx,
+                                          nwy, nwz, wx, wy, wz, swx, swy, swz, sex, sey, sez)
+        es += e1
+        el += e2
         if bend:
             # bending: sum over the six triangles of (r_next - r_prev) x G_t
             # up(p) = (p, E, NE): (d_E - d_NE) x G
@@ -527,14 +503,9 @@ def _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, 
             sfx, sfy, sfz = _cross_add(sfx, sfy, sfz, sex - ex, sey - ey, sez - ez,
                                        hdx[k + 1], hdy[k + 1], hdz[k + 1])
         if tilt:
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, ex - nex, ey - ney, thu[k + 1], tqu[k + 1])
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, nex - nwx, ney - nwy, thd[k + 1],
-                                      tqd[k + 1])
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, nwx - wx, nwy - wy, thu[k], tqu[k])
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, wx - swx, wy - swy, thd1[k], tqd1[k])
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, swx - sex, swy - sey, thu1[k], tqu1[k])
-            sfx, sfy, sfz = _tilt_add(sfx, sfy, sfz, sex - ex, sey - ey, thd1[k + 1],
-                                      tqd1[k + 1])
+            sfx, sfy, sfz = _tilt_six(sfx, sfy, sfz, ex, ey, nex, ney, nwx, nwy, wx, wy, swx,
+                                      swy, sex, sey, thu, tqu, thd, tqd, thu1, tqu1, thd1, tqd1,
+                                      k)
         fx[k] = sfx
         fy[k] = sfy
         fz[k] = sfz
@@ -579,23 +550,23 @@ def _zero_run(F, P0, P1):
 
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
 def _gravity_row(X, F, gwr, kg, R, nx, ic, ind, Lx, Ly, iLx, iLy):
-    """``f_z -= w kg z`` over the row (w = membership count); returns (energy, number of
-    particles inside the indenter's sphere)."""
+    """:func:`~mdfilm.forces.gravity_linear.gravity_force` with ``k_g w`` over the row (w =
+    membership count); returns (energy, number of particles inside the indenter's sphere)."""
     xr = X[0, R, 1:]
     yr = X[1, R, 1:]
     zr = X[2, R, 1:]
     fz = F[2, 1:]
-    cx, cy, cz = ic[0], ic[1], ic[2]
-    R2 = ic[3] * ic[3] if ind else -1.0
+    cx, cy, cz = ic[IC_CX], ic[IC_CY], ic[IC_CZ]
+    R2 = ic[IC_RADIUS] * ic[IC_RADIUS] if ind else -1.0
     e = 0.0
     hits = 0
     for C in range(nx):
         z = zr[C]
-        w = kg * gwr[C]
-        fz[C] -= w * z
-        e += 0.5 * w * z * z
-        dxx = _mi(xr[C] - cx, Lx, iLx)
-        dyy = _mi(yr[C] - cy, Ly, iLy)
+        f, eg = gravity_force(z, kg * gwr[C])
+        fz[C] += f
+        e += eg
+        dxx = min_image(xr[C] - cx, Lx, iLx)
+        dyy = min_image(yr[C] - cy, Ly, iLy)
         dz = z - cz
         hits += 1 if dxx * dxx + dyy * dyy + dz * dz < R2 else 0
     return e, hits
@@ -603,7 +574,9 @@ def _gravity_row(X, F, gwr, kg, R, nx, ic, ind, Lx, Ly, iLx, iLy):
 
 @nb.njit(cache=True, error_model="numpy", **NOALIAS)
 def _indenter_row(X, F, R, nx, ic, Lx, Ly, iLx, iLy, acc):
-    cx, cy, cz, rad, K = ic[0], ic[1], ic[2], ic[3], ic[4]
+    """:func:`~mdfilm.forces.indenter.indenter_push` on the row's particles inside the
+    sphere; energy and reaction into ``acc``."""
+    cx, cy, cz, rad, K = ic[IC_CX], ic[IC_CY], ic[IC_CZ], ic[IC_RADIUS], ic[IC_K]
     R2 = rad * rad
     xr = X[0, R, 1:]
     yr = X[1, R, 1:]
@@ -615,21 +588,19 @@ def _indenter_row(X, F, R, nx, ic, Lx, Ly, iLx, iLy, acc):
         dz = zr[C] - cz
         if dz * dz >= R2:
             continue
-        dxx = _mi(xr[C] - cx, Lx, iLx)
-        dyy = _mi(yr[C] - cy, Ly, iLy)
+        dxx = min_image(xr[C] - cx, Lx, iLx)
+        dyy = min_image(yr[C] - cy, Ly, iLy)
         r2 = dxx * dxx + dyy * dyy + dz * dz
         if r2 >= R2:
             continue
-        r = np.sqrt(r2)
-        pen = rad - r
-        acc[1] += K * pen * pen * pen / 3.0
-        s = K * pen * pen / r if r > 0.0 else 0.0
+        s, en = indenter_push(r2, rad, K)
+        acc[A_INDENTER] += en
         fxr[C] += s * dxx
         fyr[C] += s * dyy
         fzr[C] += s * dz
-        acc[2] -= s * dxx
-        acc[3] -= s * dyy
-        acc[4] -= s * dz
+        acc[A_RX] -= s * dxx
+        acc[A_RY] -= s * dyy
+        acc[A_RZ] -= s * dz
 
 
 @nb.njit(cache=True, error_model="numpy", **NOALIAS)
@@ -674,7 +645,6 @@ def _tilt_row(X, TG, TGM, sR, sRu, tg, th, o, P0, P1, rg, Lx, Ly, iLx, iLy):
     qu = TG[1, tg, P0:]
     hd = TG[2, tg, P0:]
     qd = TG[3, tg, P0:]
-    third = 1.0 / 3.0
     e = 0.0
     nv = P1 - P0
     for k in range(_rounded(nv)):
@@ -682,25 +652,23 @@ def _tilt_row(X, TG, TGM, sR, sRu, tg, th, o, P0, P1, rg, Lx, Ly, iLx, iLy):
         x0 = rx[k + 1]
         y0 = ry[k + 1]
         z0 = rz[k + 1]
-        ex = _mi(rx[k + 2] - x0, Lx, iLx)
-        ey = _mi(ry[k + 2] - y0, Ly, iLy)
-        ax = _mi(ux[k + 1] - x0, Lx, iLx)
-        ay = _mi(uy[k + 1] - y0, Ly, iLy)
-        bx = _mi(ux[k] - x0, Lx, iLx)
-        by = _mi(uy[k] - y0, Ly, iLy)
-        zu = (z0 + rz[k + 2] + uz[k + 1]) * third
-        zd = (z0 + uz[k + 1] + uz[k]) * third
-        Au = 0.5 * (ex * ay - ey * ax)
-        Ad = 0.5 * (ax * by - ay * bx)
+        ex = min_image(rx[k + 2] - x0, Lx, iLx)
+        ey = min_image(ry[k + 2] - y0, Ly, iLy)
+        ax = min_image(ux[k + 1] - x0, Lx, iLx)
+        ay = min_image(uy[k + 1] - y0, Ly, iLy)
+        bx = min_image(ux[k] - x0, Lx, iLx)
+        by = min_image(uy[k] - y0, Ly, iLy)
+        h1, q1, e1 = tilt_coefficients(rg, signed_area(ex, ey, ax, ay),
+                                       (z0 + rz[k + 2] + uz[k + 1]) * THIRD)
+        h2, q2, e2 = tilt_coefficients(rg, signed_area(ax, ay, bx, by),
+                                       (z0 + uz[k + 1] + uz[k]) * THIRD)
         on_u = (m & 1) != 0
         on_d = (m & 2) != 0
-        hu[k] = (0.25 * rg * zu * zu) if on_u else 0.0
-        qu[k] = (third * rg * Au * zu) if on_u else 0.0
-        hd[k] = (0.25 * rg * zd * zd) if on_d else 0.0
-        qd[k] = (third * rg * Ad * zd) if on_d else 0.0
-        eu = (0.5 * rg * Au * zu * zu) if on_u else 0.0
-        ed = (0.5 * rg * Ad * zd * zd) if on_d else 0.0
-        e += (eu + ed) if k < nv else 0.0
+        hu[k] = h1 if on_u else 0.0
+        qu[k] = q1 if on_u else 0.0
+        hd[k] = h2 if on_d else 0.0
+        qd[k] = q2 if on_d else 0.0
+        e += ((e1 if on_u else 0.0) + (e2 if on_d else 0.0)) if k < nv else 0.0
     return e
 
 
@@ -710,52 +678,17 @@ def _tilt_gather(X, TG, F, sR, sU, sD, t0, t1, o, P0, P1, Lx, Ly, iLx, iLy):
     (their h, q from :func:`_tilt_row`: ``TG[:, t0]`` this row's, ``TG[:, t1]`` the row
     below's), with the in-plane edge vectors from the minimum-imaged neighbours."""
     b = P0 - 1
-    rx = X[0, sR, b:]
-    ry = X[1, sR, b:]
-    ux = X[0, sU, b + o:]
-    uy = X[1, sU, b + o:]
-    dx = X[0, sD, b + o:]
-    dy = X[1, sD, b + o:]
-    hu = TG[0, t0, b:]
-    qu = TG[1, t0, b:]
-    hd = TG[2, t0, b:]
-    qd = TG[3, t0, b:]
-    hu1 = TG[0, t1, b + o:]
-    qu1 = TG[1, t1, b + o:]
-    hd1 = TG[2, t1, b + o:]
-    qd1 = TG[3, t1, b + o:]
-    fx = F[0, P0:]
-    fy = F[1, P0:]
-    fz = F[2, P0:]
+    rx, ry, rz = X[0, sR, b:], X[1, sR, b:], X[2, sR, b:]
+    ux, uy, uz = X[0, sU, b + o:], X[1, sU, b + o:], X[2, sU, b + o:]
+    dx, dy, dz = X[0, sD, b + o:], X[1, sD, b + o:], X[2, sD, b + o:]
+    hu, qu, hd, qd, hu1, qu1, hd1, qd1 = _tilt_views(TG, t0, t1, b, o)
+    fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     for k in range(_rounded(P1 - P0)):
-        xi = rx[k + 1]
-        yi = ry[k + 1]
-        ex = _mi(rx[k + 2] - xi, Lx, iLx)
-        ey = _mi(ry[k + 2] - yi, Ly, iLy)
-        nex = _mi(ux[k + 1] - xi, Lx, iLx)
-        ney = _mi(uy[k + 1] - yi, Ly, iLy)
-        nwx = _mi(ux[k] - xi, Lx, iLx)
-        nwy = _mi(uy[k] - yi, Ly, iLy)
-        wx = _mi(rx[k] - xi, Lx, iLx)
-        wy = _mi(ry[k] - yi, Ly, iLy)
-        swx = _mi(dx[k] - xi, Lx, iLx)
-        swy = _mi(dy[k] - yi, Ly, iLy)
-        sex = _mi(dx[k + 1] - xi, Lx, iLx)
-        sey = _mi(dy[k + 1] - yi, Ly, iLy)
-        sx = fx[k]
-        sy = fy[k]
-        sz = fz[k]
-        # up(p) = (p, E, NE), down(p) = (p, NE, NW), up(W) = (W, p, NW),
-        # down(SW) = (SW, p, W), up(SW) = (SW, SE, p), down(SE) = (SE, E, p)
-        sx, sy, sz = _tilt_add(sx, sy, sz, ex - nex, ey - ney, hu[k + 1], qu[k + 1])
-        sx, sy, sz = _tilt_add(sx, sy, sz, nex - nwx, ney - nwy, hd[k + 1], qd[k + 1])
-        sx, sy, sz = _tilt_add(sx, sy, sz, nwx - wx, nwy - wy, hu[k], qu[k])
-        sx, sy, sz = _tilt_add(sx, sy, sz, wx - swx, wy - swy, hd1[k], qd1[k])
-        sx, sy, sz = _tilt_add(sx, sy, sz, swx - sex, swy - sey, hu1[k], qu1[k])
-        sx, sy, sz = _tilt_add(sx, sy, sz, sex - ex, sey - ey, hd1[k + 1], qd1[k + 1])
-        fx[k] = sx
-        fy[k] = sy
-        fz[k] = sz
+        ex, ey, _, nex, ney, _, nwx, nwy, _, wx, wy, _, swx, swy, _, sex, sey, _ = \
+            _bond_vectors(rx, ry, rz, ux, uy, uz, dx, dy, dz, k, Lx, Ly, iLx, iLy)
+        fx[k], fy[k], fz[k] = _tilt_six(fx[k], fy[k], fz[k], ex, ey, nex, ney, nwx, nwy, wx,
+                                        wy, swx, swy, sex, sey, hu, qu, hd, qd, hu1, qu1, hd1,
+                                        qd1, k)
 
 
 @nb.njit(cache=True, error_model="numpy", **NOALIAS)
@@ -841,25 +774,24 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
     indenter's reaction into ``acc[nchunk, 2:5]``; their sums over the chunks into
     ``tot[9]`` (the six energies, then the reaction).
 
-    ``fp`` = [Lx, Ly, ks, r0, kl, Cb, kg, ind_on, cx, cy, cz, radius, K, bend_on, rho_g,
-    tilt_on]. When
+    ``fp``: the parameter record, named slots ``P_*`` (:data:`N_PARAMS`). When
     ``add_fbuf``, the scatter terms' chunk buffers ``fbuf`` are added on the rows ``R`` with
     ``frow[R] != 0`` (the rows those terms can touch).
     """
-    Lx = fp[0]
-    Ly = fp[1]
+    Lx = fp[P_LX]
+    Ly = fp[P_LY]
     iLx = 1.0 / Lx
     iLy = 1.0 / Ly
-    ks = fp[2]
-    r0 = fp[3]
-    kl = fp[4]
-    Cb = fp[5]
-    kg = fp[6]
-    ind = fp[7] != 0.0
-    bend = fp[13] != 0.0
-    rg = fp[14]
-    tilt = fp[15] != 0.0
-    ic = fp[8:13]
+    ks = fp[P_KS]
+    r0 = fp[P_R0]
+    kl = fp[P_KL]
+    Cb = fp[P_CB]
+    kg = fp[P_KG]
+    ind = fp[P_IND_ON] != 0.0
+    bend = fp[P_BEND_ON] != 0.0
+    rg = fp[P_RHO_G]
+    tilt = fp[P_TILT_ON] != 0.0
+    ic = fp[P_CX:P_K + 1]
     nchunk = row_chunks.shape[0] - 1
     half = ny // 2
     for c in prange(nchunk):
@@ -871,7 +803,7 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
         TG = TGr[c]
         F = Fbuf[c]
         ac = acc[c]
-        for a in range(5):
+        for a in range(A_RZ + 1):
             ac[a] = 0.0
         ra = row_chunks[c]
         rb = row_chunks[c + 1]
@@ -958,7 +890,7 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
                                          iLx, iLy)
                 eg, hits = _gravity_row(X, F, gw[R * nx:(R + 1) * nx], kg, sR, nx, ic, ind,
                                         Lx, Ly, iLx, iLy)
-                ac[0] += eg
+                ac[A_GRAVITY] += eg
                 if hits > 0:
                     _indenter_row(X, F, sR, nx, ic, Lx, Ly, iLx, iLy, ac)
                 _store_row(F, out, fbuf, add_fbuf and frow[R] != 0, nx, R)
@@ -967,8 +899,8 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
         ebuf[c, E_STRETCH] = es
         ebuf[c, E_LIQUID] = el
         ebuf[c, E_BENDING] = eb
-        ebuf[c, E_GRAVITY] = ac[0]
-        ebuf[c, E_INDENTER] = ac[1]
+        ebuf[c, E_GRAVITY] = ac[A_GRAVITY]
+        ebuf[c, E_INDENTER] = ac[A_INDENTER]
         ebuf[c, E_TILTED] = et
     # totals, summed over the chunks in order: energies, then the indenter's reaction
     for a in range(NE_SLOTS + 3):
@@ -976,452 +908,8 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
     for c in range(nchunk):
         for a in range(NE_SLOTS):
             tot[a] += ebuf[c, a]
-        tot[NE_SLOTS] += acc[c, 2]
-        tot[NE_SLOTS + 1] += acc[c, 3]
-        tot[NE_SLOTS + 2] += acc[c, 4]
+        tot[NE_SLOTS] += acc[c, A_RX]
+        tot[NE_SLOTS + 1] += acc[c, A_RY]
+        tot[NE_SLOTS + 2] += acc[c, A_RZ]
 
 
-# ---------------------------------------------------------------------------------------------
-# recognising the lattice and building the plan (NumPy, once per set of terms)
-def lattice_shape(n: int, box) -> tuple[int, int] | None:
-    """(nx, ny) of a :func:`mdfilm.lattice.build_lattice` lattice with ``n`` particles in
-    ``box`` (lengths in ``a``), or None."""
-    nx = int(round(float(box[0])))
-    if nx < 4 or abs(nx - float(box[0])) > 1e-9 * nx or n % nx:
-        return None
-    ny = n // nx
-    if ny < 4 or ny % 2 or abs(ny * SQRT3 / 2.0 - float(box[1])) > 1e-9 * ny:
-        return None
-    return nx, ny
-
-
-def neighbour_table(nx: int, ny: int) -> np.ndarray:
-    """(N, 6) indices of the six neighbours in slot order E, NE, NW, W, SW, SE."""
-    R, C = np.divmod(np.arange(nx * ny), nx)
-    o = (R + ny // 2) % 2
-
-    def idx(r, c):
-        return (r % ny) * nx + (c % nx)
-
-    return np.stack([idx(R, C + 1), idx(R + 1, C + o), idx(R + 1, C + o - 1),
-                     idx(R, C - 1), idx(R - 1, C + o - 1), idx(R - 1, C + o)], 1)
-
-
-def _slots_of_bonds(nbr: np.ndarray, bonds: np.ndarray):
-    """Slot of j among i's neighbours for each bond (i, j), or None if some bond is not a
-    lattice bond."""
-    if len(bonds) == 0:
-        return np.zeros(0, np.int64)
-    i, j = bonds[:, 0], bonds[:, 1]
-    n = len(nbr)
-    if i.min() < 0 or j.min() < 0 or i.max() >= n or j.max() >= n:
-        return None
-    hit = nbr[i] == j[:, None]
-    if not hit.any(axis=1).all():
-        return None
-    return hit.argmax(axis=1)
-
-
-def _triangle_of(nbr: np.ndarray, a, b, c):
-    """(particle q, 0 for up(q) / 1 for down(q)) of the CCW triangle (a, b, c) given in any
-    cyclic rotation, or None."""
-    q = np.full(len(a), -1, np.int64)
-    kind = np.full(len(a), -1, np.int64)
-    for (u, v, w) in ((a, b, c), (b, c, a), (c, a, b)):
-        up = (nbr[u, 0] == v) & (nbr[u, 1] == w)
-        dn = (nbr[u, 1] == v) & (nbr[u, 2] == w)
-        q = np.where(up & (q < 0), u, q)
-        kind = np.where(up & (kind < 0), 0, kind)
-        q = np.where(dn & (q < 0), u, q)
-        kind = np.where(dn & (kind < 0), 1, kind)
-    if (q < 0).any():
-        return None
-    return q, kind
-
-
-class StencilPlan:
-    """Everything :func:`fused_forces` needs for one set of fused terms (see :func:`build_plan`).
-
-    Attributes
-    ----------
-    terms : dict
-        ``name -> term`` of the fused terms.
-    bytes : int
-        Memory held by the plan's arrays.
-    """
-
-    def __init__(self, n, nx, ny, box, nchunk, stretch=None, liquid=None, bending=None,
-                 gravity=None, indenter=None, tilted=None, btype=None, hmask=None, tmask=None):
-        self.n, self.nx, self.ny, self.nchunk = n, nx, ny, nchunk
-        self.box = np.asarray(box, dtype=np.float64).copy()
-        self.stretch, self.liquid, self.bending = stretch, liquid, bending
-        self.gravity, self.indenter, self.tilted = gravity, indenter, tilted
-        self.terms = {t.name: t for t in (stretch, liquid, bending, gravity, indenter, tilted)
-                      if t is not None}
-        # identity of the topology arrays this plan was built from (rebuilt if replaced)
-        self._keys = [(t, attr, id(getattr(t, attr))) for t in self.terms.values()
-                      for attr in ("bonds", "hinges", "members", "triangles")
-                      if hasattr(t, attr)]
-        W = nx + 2 + PAD  # ghost columns 0 and nx + 1, then the padding of the rounded loops
-        self.W = W
-        # bond types per slot packed two bits a slot (slot s: bits 2s, 2s+1), padded like the
-        # position rows: BT[R, C + 1]
-        self.BT = np.zeros((ny, W), np.uint16)
-        if btype is not None:
-            packed = np.zeros(n, np.uint16)
-            for sl in range(6):
-                packed |= (btype[:, sl].astype(np.uint16) << np.uint16(2 * sl))
-            self.BT[:, 1:nx + 1] = packed.reshape(ny, nx)
-        # which particles touch an active triangle
-        touch = np.zeros(n, bool)
-        tri_rows = np.zeros(0, np.int64)
-        if hmask is not None:
-            hm = hmask.reshape(ny, nx)
-            upa = (hm & 7) != 0
-            dna = (hm & 56) != 0
-            nbr = neighbour_table(nx, ny)
-            q = np.arange(n)
-            upq = q[upa.ravel()]
-            dnq = q[dna.ravel()]
-            touch[upq] = True
-            touch[nbr[upq, 0]] = True
-            touch[nbr[upq, 1]] = True
-            touch[dnq] = True
-            touch[nbr[dnq, 1]] = True
-            touch[nbr[dnq, 2]] = True
-            tri_rows = np.flatnonzero((hm != 0).any(axis=1))
-        # hinge bits of the rows with active triangles (+ a zero row for the others) and the
-        # padded column range [bc0, bc1) of their active triangles (the whole row when the
-        # range reaches a periodic edge, so that the ghost columns are right)
-        self.trow = np.full(ny, len(tri_rows), np.int64)
-        self.trow[tri_rows] = np.arange(len(tri_rows))
-        self.HM = np.zeros((len(tri_rows) + 1, W), np.uint8)
-        self.bc0 = np.zeros(ny, np.int64)
-        self.bc1 = np.zeros(ny, np.int64)
-        bcols = np.zeros(ny)
-        if hmask is not None:
-            hm = hmask.reshape(ny, nx)
-            for R in tri_rows.tolist():
-                self.HM[self.trow[R], 1:nx + 1] = hm[R]
-                cols = np.flatnonzero(hm[R] != 0)
-                lo, hi = int(cols.min()), int(cols.max()) + 1
-                if lo == 0 or hi == nx:
-                    lo, hi = 0, nx
-                self.bc0[R], self.bc1[R] = lo + 1, hi + 1
-                bcols[R] = hi - lo
-        self.has_bend_rows = len(tri_rows) > 0
-        # private ring buffers per chunk: positions, normals (+ 1/|m|), G (+ a zero slot)
-        self.Xr = np.zeros((nchunk, 3, RING, W))
-        nb_ = RING if self.has_bend_rows else 1
-        self.NUr = np.zeros((nchunk, 4, nb_, W))
-        self.NDr = np.zeros((nchunk, 4, nb_, W))
-        self.GUr = np.zeros((nchunk, 3, RING + 1, W))
-        self.GDr = np.zeros((nchunk, 3, RING + 1, W))
-        # tilted gravity: the triangles of the term (bit 1 up, bit 2 down) of each row that has
-        # any, their padded column range, the rows whose particles touch one (this row's or
-        # the row below's triangles), and per-chunk rings of (h, q) per up/down triangle
-        tg_rows = np.zeros(0, np.int64)
-        self.tgrow = np.zeros(ny, np.uint8)
-        self.tc0 = np.zeros(ny, np.int64)
-        self.tc1 = np.zeros(ny, np.int64)
-        tcols = np.zeros(ny)
-        if tmask is not None:
-            tm = tmask.reshape(ny, nx)
-            tg_rows = np.flatnonzero((tm != 0).any(axis=1))
-        self.trg = np.full(ny, len(tg_rows), np.int64)
-        self.trg[tg_rows] = np.arange(len(tg_rows))
-        self.TGM = np.zeros((len(tg_rows) + 1, W), np.uint8)
-        if tmask is not None:
-            for R in tg_rows.tolist():
-                self.TGM[self.trg[R], 1:nx + 1] = tm[R]
-                cols = np.flatnonzero(tm[R] != 0)
-                lo, hi = int(cols.min()), int(cols.max()) + 1
-                if lo == 0 or hi == nx:
-                    lo, hi = 0, nx
-                self.tc0[R], self.tc1[R] = lo + 1, hi + 1
-                tcols[R] = hi - lo
-                self.tgrow[R] = 1
-                self.tgrow[(R + 1) % ny] = 1
-        self.has_tilt_rows = len(tg_rows) > 0
-        self.TGr = np.zeros((nchunk, 4, RING + 1 if self.has_tilt_rows else 1, W))
-        # row segments: runs of one kind
-        bt = btype if btype is not None else np.zeros((n, 6), np.int8)
-        liquid_all = (bt == BT_LIQUID).all(axis=1) & ~touch
-        none_all = (bt == BT_NONE).all(axis=1) & ~touch
-        kind = np.where(liquid_all, SEG_LIQUID, np.where(none_all, SEG_NONE, SEG_MIXED))
-        kind = kind.reshape(ny, nx).copy()
-        for R in range(ny):
-            _widen_mixed_runs(kind[R], MIXED_BLOCK)
-        segs, ptr, cost = [], [0], np.zeros(ny)
-        weight = {SEG_NONE: 0.2, SEG_LIQUID: 1.0, SEG_MIXED: 4.0}
-        for R in range(ny):
-            k = kind[R]
-            cut = np.flatnonzero(np.diff(k)) + 1
-            starts = np.concatenate([[0], cut])
-            ends = np.concatenate([cut, [nx]])
-            for s0, s1 in zip(starts.tolist(), ends.tolist()):
-                segs.append((s0, s1, int(k[s0])))
-                cost[R] += weight[int(k[s0])] * (s1 - s0)
-            # transposes, gravity, indenter; bending; tilted gravity
-            cost[R] += 1.5 * nx + 5.0 * bcols[R] + 0.5 * tcols[R] + 1.5 * nx * self.tgrow[R]
-            ptr.append(len(segs))
-        self.segs = np.array(segs, np.int64).reshape(-1, 3)
-        self.seg_ptr = np.array(ptr, np.int64)
-        self.row_chunks = _balanced_chunks(cost, nchunk)
-        self.Fbuf = np.zeros((nchunk, 3, W))
-        # gravity weights (how many times each particle is a member)
-        self.gw = np.zeros(n, np.uint8)
-        if gravity is not None:
-            cnt = np.bincount(np.asarray(gravity.members, np.int64), minlength=n)
-            self.gw[:] = cnt
-        self.fp = np.zeros(16)
-        self.fp[0], self.fp[1] = self.box[0], self.box[1]
-        self.fp[7] = 1.0 if indenter is not None else 0.0
-        self.ebuf = np.zeros((nchunk, NE_SLOTS))
-        self.acc = np.zeros((nchunk, 16))  # 5 used; a 128-byte row per chunk: no false sharing
-        self.tot = np.zeros(NE_SLOTS + 3)
-        self._all_rows = np.ones(ny, np.uint8)
-        self._slots = [(t.name, slot) for t, slot in
-                       ((stretch, E_STRETCH), (liquid, E_LIQUID), (bending, E_BENDING),
-                        (gravity, E_GRAVITY), (indenter, E_INDENTER), (tilted, E_TILTED))
-                       if t is not None]
-        self.bytes = sum(a.nbytes for a in vars(self).values() if isinstance(a, np.ndarray))
-
-    def stale(self) -> bool:
-        """Whether a term's topology array was replaced since the plan was built."""
-        for t, attr, k in self._keys:
-            if id(getattr(t, attr)) != k:
-                return True
-        return False
-
-    def run(self, pos, out, fbuf=None, energies=None, frow=None):
-        """Fused forces into ``out``; returns ``{name: energy}`` of the fused terms (written
-        into ``energies`` when given) and sets the indenter's reaction. ``fbuf``
-        (nchunk', N, 3): other terms' chunk buffers, added on the rows where ``frow``
-        (uint8 per row, default all) is nonzero."""
-        fp = self.fp
-        st = self.stretch
-        if st is not None:
-            fp[2] = st.k
-            fp[3] = st.rest_length
-        lq = self.liquid
-        if lq is not None:
-            fp[4] = lq.k
-        bd = self.bending
-        if bd is not None:
-            C = bd.C
-            fp[5] = C
-            fp[13] = 1.0 if (C != 0.0 and self.has_bend_rows) else 0.0
-        gr = self.gravity
-        if gr is not None:
-            fp[6] = gr.kg
-        tt = self.tilted
-        if tt is not None:
-            fp[14] = tt.weight_density
-            fp[15] = 1.0 if self.has_tilt_rows else 0.0
-        ind = self.indenter
-        if ind is not None:
-            fp[8] = ind.cx
-            fp[9] = ind.cy
-            fp[10] = ind.cz
-            fp[11] = ind.radius
-            fp[12] = ind.stiffness
-        add = fbuf is not None
-        fused_forces(pos, out, self.BT, self.seg_ptr, self.segs, self.row_chunks, self.HM,
-                     self.trow, self.bc0, self.bc1, self.Xr, self.NUr, self.NDr, self.GUr,
-                     self.GDr, self.TGM, self.trg, self.tc0, self.tc1, self.tgrow, self.TGr,
-                     self.Fbuf, fbuf if add else _DUMMY_FBUF, add,
-                     self._all_rows if frow is None else frow, self.gw, fp, self.ebuf,
-                     self.acc, self.tot, self.nx, self.ny)
-        tot = self.tot.tolist()
-        res = {} if energies is None else energies
-        for name, slot in self._slots:
-            res[name] = tot[slot]
-        if ind is not None:
-            ind.reaction = np.array(tot[NE_SLOTS:NE_SLOTS + 3])
-        return res
-
-
-_DUMMY_FBUF = np.zeros((1, 1, 3))
-
-
-#: The mixed kernel runs vectorised in blocks of 16 columns (8 doubles, unrolled twice) and
-#: its scalar remainder costs ~30 ns a column, against ~10 ns vectorised for any particle
-#: (it is the general kernel: exact for liquid or bond-less columns too). So each row's mixed
-#: runs are widened to a multiple of MIXED_BLOCK columns by taking in their neighbours.
-MIXED_BLOCK = 16
-
-
-def _widen_mixed_runs(k: np.ndarray, block: int) -> None:
-    """Widen the SEG_MIXED runs of one row's kinds ``k`` (in place) to multiples of
-    ``block`` columns (or the whole row), growing right then left."""
-    nx = len(k)
-    for _ in range(4):  # widening can merge runs; a few passes settle it
-        m = k == SEG_MIXED
-        if not m.any() or m.all():
-            return
-        d = np.diff(np.concatenate([[0], m.view(np.int8), [0]]))
-        starts = np.flatnonzero(d == 1)
-        ends = np.flatnonzero(d == -1)
-        changed = False
-        for a, b in zip(starts.tolist(), ends.tolist()):
-            want = -(-(b - a) // block) * block
-            if want >= nx:
-                k[:] = SEG_MIXED
-                return
-            if want > b - a:
-                b2 = min(nx, a + want)
-                a2 = max(0, b2 - want)
-                k[a2:b2] = SEG_MIXED
-                changed = True
-        if not changed:
-            return
-
-
-def _balanced_chunks(cost, nchunk: int) -> np.ndarray:
-    """Boundaries ``b[0..nchunk]`` splitting ``len(cost)`` items into contiguous chunks of
-    nearly equal total cost (deterministic)."""
-    cost = np.asarray(cost, dtype=np.float64)
-    n = len(cost)
-    b = np.zeros(nchunk + 1, np.int64)
-    b[-1] = n
-    if n == 0:
-        return b
-    cum = np.concatenate([[0.0], np.cumsum(cost)])
-    total = cum[-1]
-    for c in range(1, nchunk):
-        b[c] = int(np.searchsorted(cum, total * c / nchunk))
-    b = np.maximum.accumulate(np.clip(b, 0, n))
-    return b
-
-
-def build_plan(terms, n: int, box, nchunk: int):
-    """(plan, fused terms) for the lattice terms of ``terms``, or (None, []) if none can be
-    fused. Only terms of exactly these classes are fused: Stretch, LiquidSprings, Bending,
-    GravityLinear, Indenter (a subclass may have changed the physics)."""
-    from .bending import Bending
-    from .gravity_linear import GravityLinear
-    from .indenter import Indenter
-    from .liquid_springs import LiquidSprings
-    from .stretch import Stretch
-    from .tilted_gravity import TiltedGravity
-
-    shape = lattice_shape(n, box)
-    if shape is None:
-        return None, []
-    nx, ny = shape
-    by = {}
-    for t in terms:
-        if type(t) in (Stretch, LiquidSprings, Bending, GravityLinear, Indenter, TiltedGravity):
-            by[type(t)] = t
-    if not by:
-        return None, []
-    nbr = neighbour_table(nx, ny)
-    btype = np.zeros((n, 6), np.int8)
-    used = []
-    for cls, code in ((Stretch, BT_STRETCH), (LiquidSprings, BT_LIQUID)):
-        t = by.get(cls)
-        if t is None:
-            continue
-        b = np.asarray(t.bonds, np.int64).reshape(-1, 2)
-        slots = _slots_of_bonds(nbr, b)
-        if slots is None:
-            continue
-        i, j = b[:, 0], b[:, 1]
-        back = (slots + 3) % 6
-        # a bond listed twice, or already taken by the other bond term: not representable
-        if (btype[i, slots] != 0).any():
-            continue
-        pair = np.minimum(i * 6 + slots, j * 6 + back)  # the bond, whichever way listed
-        if len(np.unique(pair)) != len(pair):
-            continue
-        btype[i, slots] = code
-        btype[j, back] = code
-        used.append(t)
-    hmask = None
-    bt = by.get(Bending)
-    if bt is not None:
-        h = np.asarray(bt.hinges, np.int64).reshape(-1, 4)
-        ok = True
-        hmask = np.zeros(n, np.uint8)
-        if len(h):
-            if h.min() < 0 or h.max() >= n:
-                ok = False
-            else:
-                ta = _triangle_of(nbr, h[:, 0], h[:, 1], h[:, 2])
-                tb = _triangle_of(nbr, h[:, 3], h[:, 2], h[:, 1])
-                ok = ta is not None and tb is not None
-            if ok:
-                (qa, ka), (qb, kb) = ta, tb
-                # order each hinge as (up triangle u, down triangle d)
-                qu = np.where(ka == 0, qa, qb)
-                qd = np.where(ka == 0, qb, qa)
-                if not (ka != kb).all():
-                    ok = False
-                else:
-                    # which edge of up(qu) is shared with down(qd)
-                    se = nbr[qu, 5]
-                    e_ = nbr[qu, 0]
-                    e0 = qd == se
-                    e1 = qd == e_
-                    e2 = qd == qu
-                    if not (e0 | e1 | e2).all():
-                        ok = False
-                    else:
-                        ebit = np.where(e0, 1, np.where(e1, 2, 4)).astype(np.uint8)
-                        # the down triangle's edge: e0 -> f1 (up(NW(SE)) = up(qu)),
-                        # e1 -> f2 (up(W(E))), e2 -> f0 (up(qd))
-                        fbit = np.where(e0, 16, np.where(e1, 32, 8)).astype(np.uint8)
-                        key_u = qu * 8 + np.log2(ebit).astype(np.int64)
-                        if len(np.unique(key_u)) != len(key_u):
-                            ok = False  # a hinge listed twice
-                        else:
-                            np.bitwise_or.at(hmask, qu, ebit)
-                            np.bitwise_or.at(hmask, qd, fbit)
-        if ok:
-            used.append(bt)
-        else:
-            hmask = None
-    gt = by.get(GravityLinear)
-    if gt is not None:
-        m = np.asarray(gt.members, np.int64)
-        if len(m) == 0 or (m.min() >= 0 and m.max() < n and
-                           np.bincount(m, minlength=n).max() <= 255):
-            used.append(gt)
-        else:
-            gt = None
-    it = by.get(Indenter)
-    if it is not None:
-        used.append(it)
-    tmask = None
-    tg = by.get(TiltedGravity)
-    if tg is not None:
-        tri = np.asarray(tg.triangles, np.int64).reshape(-1, 3)
-        tmask = np.zeros(n, np.uint8)
-        ok = True
-        if len(tri):
-            if tri.min() < 0 or tri.max() >= n:
-                ok = False
-            else:
-                found = _triangle_of(nbr, tri[:, 0], tri[:, 1], tri[:, 2])
-                if found is None:
-                    ok = False  # not lattice triangles, or clockwise (negative area)
-                else:
-                    q, kind = found
-                    key = q * 2 + kind
-                    if len(np.unique(key)) != len(key):
-                        ok = False  # a triangle listed twice
-                    else:
-                        np.bitwise_or.at(tmask, q, (1 << kind).astype(np.uint8))
-        if ok:
-            used.append(tg)
-        else:
-            tmask = None
-    if not used:
-        return None, []
-    kw = {}
-    for t in used:
-        kw[{Stretch: "stretch", LiquidSprings: "liquid", Bending: "bending",
-            GravityLinear: "gravity", Indenter: "indenter", TiltedGravity: "tilted"}[type(t)]] = t
-    plan = StencilPlan(n, nx, ny, box, nchunk, btype=btype, hmask=hmask, tmask=tmask, **kw)
-    return plan, used
