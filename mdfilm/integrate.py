@@ -40,6 +40,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
+from .forces._kernels import chunk_bounds
 from .rng import NOISE_KINDS, normal, step_key, uniform_pm
 
 # Vectorisation needs reassociation (for the sums) and allows contraction (FMA); no flag that
@@ -50,11 +51,6 @@ FASTMATH = {"reassoc", "contract", "nsz"}
 #: Chunks of every reduction (kinetic energy, FIRE's P, |v|, |F|): fixed, so that sums round
 #: the same way for any thread count and runs are reproducible serial and parallel
 REDUCE_CHUNKS = 16
-
-
-@nb.njit(inline="always", cache=True)
-def _bounds(c, nchunk, n):
-    return (c * n) // nchunk, ((c + 1) * n) // nchunk
 
 
 # The BAOA pass has no reduction, so it vectorises without reassociation; and neither it nor
@@ -114,7 +110,7 @@ def _baoab_bao_a_flat(x, v, f, h, hm, c1, sigma, seed, step, noise, kick_first, 
     n = x.shape[0]
     key = step_key(seed, step)
     for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
+        lo, hi = chunk_bounds(c, nchunk, n)
         _bao_a_range(x, v, f, lo, hi, h, hm, c1, sigma, key, noise, kick_first)
 
 
@@ -140,7 +136,7 @@ def _kick_flat(v, f, hm, sbuf):
     nchunk = sbuf.shape[0]
     n = v.shape[0]
     for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
+        lo, hi = chunk_bounds(c, nchunk, n)
         a, b = _kick_range(v, f, lo, hi, hm)
         sbuf[c, 0] = a
         sbuf[c, 1] = b
@@ -322,7 +318,7 @@ def _fire_stats_flat(v, f, sbuf):
     nchunk = sbuf.shape[0]
     n = v.shape[0] // 3
     for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
+        lo, hi = chunk_bounds(c, nchunk, n)
         p, v2, f2, m2 = _fire_stats_range(v, f, lo, hi)
         sbuf[c, 0] = p
         sbuf[c, 1] = v2
@@ -363,7 +359,7 @@ def _axpy_range(x, v, a, lo, hi):
 def _axpy_flat(x, v, a, nchunk):
     n = x.shape[0]
     for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
+        lo, hi = chunk_bounds(c, nchunk, n)
         _axpy_range(x, v, a, lo, hi)
 
 
@@ -374,46 +370,6 @@ def _axpy(pos, vel, a):
         pos += a * vel
         return
     _axpy_flat(xf, vf, a, nb.get_num_threads())
-
-
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _fire_kick_range(v, f, lo, hi, dt_over_m):
-    vs = v[lo:hi]
-    fs = f[lo:hi]
-    s = 0.0
-    for k in range(vs.shape[0]):
-        vq = vs[k] + dt_over_m * fs[k]
-        vs[k] = vq
-        s += vq * vq
-    return s
-
-
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
-def _fire_mix_range(x, v, f, lo, hi, one_minus_alpha, mix, dt):
-    xs = x[lo:hi]
-    vs = v[lo:hi]
-    fs = f[lo:hi]
-    for k in range(xs.shape[0]):
-        vq = one_minus_alpha * vs[k] + mix * fs[k]
-        vs[k] = vq
-        xs[k] += dt * vq
-
-
-@nb.njit(parallel=True, cache=True, error_model="numpy")
-def _fire_md_flat(x, v, f, dt_over_m, dt, alpha, fnorm, sbuf):
-    nchunk = sbuf.shape[0]
-    n = x.shape[0]
-    for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
-        sbuf[c] = _fire_kick_range(v, f, lo, hi, dt_over_m)
-    v2 = 0.0
-    for c in range(nchunk):
-        v2 += sbuf[c]
-    vnorm = np.sqrt(v2)
-    mix = alpha * vnorm / fnorm if fnorm > 0.0 else 0.0
-    for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
-        _fire_mix_range(x, v, f, lo, hi, 1.0 - alpha, mix, dt)
 
 
 @nb.njit(cache=True, fastmath=FASTMATH_EXACT, error_model="numpy")
@@ -432,7 +388,7 @@ def _fire_step_range(x, v, f, lo, hi, dt_over_m, dt, one_minus_alpha, mix):
 def _fire_step_flat(x, v, f, dt_over_m, dt, alpha, mix, nchunk):
     n = x.shape[0]
     for c in prange(nchunk):
-        lo, hi = _bounds(c, nchunk, n)
+        lo, hi = chunk_bounds(c, nchunk, n)
         _fire_step_range(x, v, f, lo, hi, dt_over_m, dt, 1.0 - alpha, mix)
 
 
@@ -448,21 +404,6 @@ def _fire_step(pos, vel, f, dt_over_m, dt, alpha, mix, nchunk):
         vel[...] = vf.reshape(vel.shape)
         return
     _fire_step_flat(xf, vf, ff, dt_over_m, dt, alpha, mix, nchunk)
-
-
-def _fire_md(pos, vel, f, dt_over_m, dt, alpha, fnorm, sbuf=None):
-    """Semi-implicit Euler kick, FIRE mixing with |v| after the kick, then drift."""
-    if sbuf is None:
-        sbuf = np.zeros(nb.get_num_threads())
-    xf, vf, ff = _flat(pos), _flat(vel), _flat(f)
-    if xf is None or vf is None or ff is None:
-        xf, vf, ff = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
-                      for a in (pos, vel, f))
-        _fire_md_flat(xf, vf, ff, dt_over_m, dt, alpha, fnorm, sbuf)
-        pos[...] = xf.reshape(pos.shape)
-        vel[...] = vf.reshape(vel.shape)
-        return
-    _fire_md_flat(xf, vf, ff, dt_over_m, dt, alpha, fnorm, sbuf)
 
 
 @dataclass

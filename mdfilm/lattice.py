@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SQRT3 = float(np.sqrt(3.0))
+from .units import SQRT3
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ _S32 = np.uint64(32)
 _MASK32 = np.uint64(0xFFFFFFFF)
 _INV53 = 1.0 / 9007199254740992.0  # 2^-53
 _INV32 = 1.0 / 4294967296.0
-_SQRT3 = float(np.sqrt(3.0))
+from .units import SQRT3 as _SQRT3
 
 #: names accepted by ``Langevin(noise=...)``, and their integer codes in the kernels
 NOISE_KINDS = {"uniform": 0, "gaussian": 1}

@@ -22,7 +22,7 @@ from .forces.gravity_linear import AIRY_SLOPE, TILT_SLOPE  # noqa: F401  (re-exp
 from .forces.indenter import MIN_INDENTER_RADIUS
 from .lattice import Lattice, lattice_for_domain
 from .system import System
-from .units import ReducedUnits
+from .units import SQRT3, ReducedUnits
 
 #: Penetration of the indenter at the plateau force, as a fraction of a, for the auto stiffness
 INDENTER_PENETRATION = 0.05
@@ -155,7 +155,7 @@ class Scene(SceneParameters):
     def gravity_frequency(self) -> float:
         """omega of a particle on its gravity spring, ``sqrt(sqrt(3)/2 rho g)`` (reduced): the
         slowest local restoring force, which sets the damping and the probe speed."""
-        return float(np.sqrt(np.sqrt(3.0) / 2.0 * self.weight_density))
+        return float(np.sqrt(SQRT3 / 2.0 * self.weight_density))
 
     def damping(self) -> float:
         d = self.config.integrator.damping

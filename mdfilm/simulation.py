@@ -14,6 +14,8 @@ Two protocols, both displacement-controlled with the indenter's centre moving do
     With ``protocol.speed_ramp`` the speed grows in proportion to the depth beyond the first
     recorded depth (the force grows with depth, so the relative lag stays roughly constant).
 
+The protocols themselves are objects (:mod:`mdfilm.protocols`: :class:`QuasiStatic`,
+:class:`Dynamic`); the :class:`Simulation` keeps the schedule, the guards and the records.
 All quantities here are reduced (:mod:`mdfilm.units`); :mod:`mdfilm.run` converts to SI.
 The full state needed to continue a run bit for bit is :meth:`Simulation.state`.
 """
@@ -24,51 +26,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .integrate import FIRE, Langevin
+from .forces._kernels import SQRT3
+from .integrate import Langevin
 from .neighbors import build_pairs
-from .relax import PreconditionedFIRE
+from .protocols import (GUARD_EVERY, MAX_MOVE, MAX_PENETRATION, Dynamic,  # noqa: F401
+                        FireRelax, QuasiStatic, Record)
 from .scene import Scene
 from .system import System
-
-#: Largest penetration of a particle into the probe (in units of max(R_i, a)) accepted for a
-#: predicted quasi-static move; beyond it the move is split in halves.
-MAX_PENETRATION = 0.2
-#: Longest single move of the probe in the quasi-static protocol, in units of its contact
-#: radius: a longer depth step is split (unrecorded intermediate relaxations). A sphere moved
-#: by more than its radius can land with film particles in its upper half, which the penalty
-#: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
-#: sphere, a late log-spaced step).
-MAX_MOVE = 0.5
 
 #: A record with two non-bonded sheet particles closer than this fraction of the contact
 #: cut-off stops the run (self-penetration); below half the cut-off it is warned about.
 SELF_CONTACT_STOP = 0.25
 
 # Guards (docs/STABILITY.md): checked every GUARD_EVERY force evaluations / steps.
-GUARD_EVERY = 50
 #: Largest displacement of any particle in one step or relaxation iteration (units of a).
 MAX_STEP = 0.25
 #: Mean kinetic energy per particle (gamma a^2, above 1.5 kT) that signals a blow-up in damped
 #: dynamics: a quasi-static probe keeps it many orders of magnitude lower.
 KINETIC_JUMP = 1e-2
-
-
-@dataclass
-class Record:
-    """One recorded point of the force curve (reduced units)."""
-
-    step: int
-    time: float
-    depth: float
-    force: float
-    energies: dict
-    volume: float
-    edge_radius: float
-    archimedes: float
-    fmax: float
-    converged: bool
-    n_iter: int
-    phase: str
 
 
 @dataclass
@@ -93,9 +68,13 @@ class Simulation:
         Built from the scene when omitted.
     log : callable
         ``log(str)`` for progress and diagnostics.
+    relax : class, optional
+        The quasi-static relaxation strategy (``relax(sim)`` with ``relax(depth, prediction)
+        -> RelaxResult``, see :mod:`mdfilm.protocols`); FIRE by default.
     """
 
-    def __init__(self, scene: Scene, system: System | None = None, log=None):
+    def __init__(self, scene: Scene, system: System | None = None, log=None,
+                 relax=FireRelax):
         self.scene = scene
         self.cfg = scene.config
         self.system = system if system is not None else scene.build_system()
@@ -131,6 +110,32 @@ class Simulation:
         load = scene.depth_schedule()
         self.schedule = np.concatenate([load, load[::-1][1:]]) if p.unload else load
         self.n_load = len(load)
+        self.relax_class = relax
+        self.protocol = Dynamic(self) if p.mode == "dynamic" else QuasiStatic(self, relax)
+        self.last_good: dict = {}   # the state after the last record that passed the guards
+        self._n_eval = 0            # constrained force evaluations (guard cadence)
+        self._guard_ref = None      # positions at the last motion guard
+        self._warned_contact = False
+
+    # the dynamic protocol's probe motion (tests drive it directly)
+    @property
+    def speed(self) -> float:
+        return self.protocol.speed
+
+    @speed.setter
+    def speed(self, v: float) -> None:
+        self.protocol.speed = v
+
+    @property
+    def _dyn_start(self):
+        return self.protocol.turn
+
+    @_dyn_start.setter
+    def _dyn_start(self, v) -> None:
+        self.protocol.turn = v
+
+    def _move_probe(self, step: int) -> None:
+        self.protocol.move_probe(step)
 
     # ------------------------------------------------------------------ measurement
     def volume(self) -> float:
@@ -138,7 +143,7 @@ class Simulation:
         pos = self.system.pos
         if self.gravity is not None:
             return self.gravity.volume(pos, self.system.box)
-        return -np.sqrt(3.0) / 2.0 * float(pos[:, 2].sum())
+        return -SQRT3 / 2.0 * float(pos[:, 2].sum())
 
     def edge_radius(self) -> float:
         ring = self.scene.lattice.edge_ring
@@ -185,7 +190,7 @@ class Simulation:
             self.system.remove_sheet_and_bath_mean_xy(out)
         else:
             self.system.remove_mean_xy(out)
-        self._n_eval = getattr(self, "_n_eval", 0) + 1
+        self._n_eval += 1
         if self._n_eval % GUARD_EVERY == 0:
             self._guard_motion(pos, e, out)
         return e
@@ -196,7 +201,7 @@ class Simulation:
             raise self._stop("non-finite force or energy: the integration blew up; lower "
                              "the time step ([integrator] dt_safety), the probe speed "
                              "([protocol] speed) or refine the lattice ([domain] spacing)")
-        ref = getattr(self, "_guard_ref", None)
+        ref = self._guard_ref
         if ref is not None and ref.shape == pos.shape:
             d = float(np.abs(pos - ref).max())
             if d > GUARD_EVERY * MAX_STEP:
@@ -208,36 +213,13 @@ class Simulation:
 
     def _stop(self, message: str) -> "StopRun":
         """A StopRun carrying the last good state and the current (bad) positions."""
-        return StopRun(message, state=getattr(self, "last_good", {}) or self.state(),
+        return StopRun(message, state=self.last_good or self.state(),
                        diagnostic=self.system.pos.copy())
-
-    def _fire(self) -> FIRE:
-        w = self.system.omega_max()
-        p = self.cfg.protocol
-        tol = p.archimedes_tol
-
-        def archimedes_ok() -> bool:
-            # necessary condition of equilibrium, cheap: |F - rho g V| / F (NaN when gravity
-            # is not on the whole interface: then only the force criterion applies)
-            F = self.indenter.force
-            if abs(F) < 1e-12:
-                return True
-            r = self.archimedes(F, self.volume())
-            return not (r > tol)
-
-        if p.preconditioner == "block_jacobi":
-            return PreconditionedFIRE(self.forces, self.system, self.system.pos,
-                                      ftol=p.relax_ftol, max_iter=p.relax_max_iter,
-                                      extra_stop=archimedes_ok)
-        return FIRE(self.forces, self.system.pos, mass=self.system.mass,
-                    dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
-                    max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
 
     def relax_flat(self) -> None:
         """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)
         with the indenter just touching, then seed the imperfection."""
-        self.indenter.depth = 0.0
-        res = self._fire().minimize()
+        res = self.relax_class(self).relax(0.0, self.system.pos.copy())
         self.step += res.n_iter
         self.time += res.n_iter
         self.log(f"flat relaxation: {res.n_iter} iterations, max force {res.fmax:.2e} "
@@ -262,18 +244,12 @@ class Simulation:
         last_ck = t0
         if not self.relaxed:
             self.relax_flat()
-        if not getattr(self, "last_good", None):
+        if not self.last_good:
             self.last_good = self.state()  # the relaxed start, until the first record
-        mode = self.cfg.protocol.mode
         n_done = 0
-        dyn = self._dynamics() if mode == "dynamic" else None
-        fire = self._fire() if mode != "dynamic" else None
+        self.protocol.start()
         while self.index < len(self.schedule):
-            target = float(self.schedule[self.index])
-            if mode == "dynamic":
-                rec = self._advance_dynamic(dyn, target)
-            else:
-                rec = self._advance_quasistatic(fire, target)
+            rec = self.protocol.advance(float(self.schedule[self.index]))
             self.guard(rec)
             self.index += 1
             self.records.append(rec)
@@ -294,129 +270,6 @@ class Simulation:
         self.wall += _time.perf_counter() - t0
         return self.records
 
-    # ------------------------------------------------------------------ quasi-static
-    def _advance_quasistatic(self, fire: FIRE, target: float) -> Record:
-        """Move the probe to ``target`` and relax, warm-started by a secant predictor.
-
-        The predictor extrapolates the last two equilibria linearly in depth (the particles
-        under the probe move down with it, so the probe never jumps into the film). If the
-        predicted state still has a particle deeper than :data:`MAX_PENETRATION` inside the
-        sphere, the move is split in halves, each relaxed (unrecorded)."""
-        n_iter = 0
-        max_move = MAX_MOVE * self.indenter.radius
-        while True:
-            d0 = self.indenter.depth
-            step = target - d0
-            if abs(step) > max_move:
-                # too far for one move: relax at an intermediate depth first (unrecorded)
-                part = max_move * np.sign(step)
-                n_iter += self._relax_to(fire, d0 + part, self._predict(part))
-                continue
-            pred = self._predict(step)
-            self.indenter.depth = target
-            ok = self._penetration(pred) <= MAX_PENETRATION * max(self.indenter.radius, 1.0)
-            self.indenter.depth = d0
-            if ok or abs(step) < 1e-3:
-                break
-            n_iter += self._relax_to(fire, d0 + 0.5 * step, self._predict(0.5 * step))
-        n_iter += self._relax_to(fire, target, pred)
-        res = self._last_fire
-        return self.measure(res.fmax, res.converged, n_iter)
-
-    def _predict(self, step: float) -> np.ndarray:
-        prev = getattr(self, "_prev_eq", None)
-        if prev is None or prev[1] == self.indenter.depth:
-            return self.system.pos.copy()
-        last = self.indenter.depth - prev[1]
-        rate = (self.system.pos - prev[0]) / last
-        # extrapolate no further than the last step: the response is nonlinear (a tent,
-        # wrinkles), and a long linear extrapolation lands far from the new equilibrium
-        pred = self.system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
-        if self.system.has("contact"):
-            # folds: extrapolating two layers of a fold can carry them through each other, and
-            # the contact repulsion K sin(pi r / r_c) vanishes at r = 0, so a pair predicted
-            # closer than r_c / 2 may never be pushed back. Then start from the last state.
-            rc = self.system.term("contact").cutoff
-            d_pred = self._closest_sheet_pair(pred)
-            if d_pred < 0.5 * rc and d_pred < self._closest_sheet_pair(self.system.pos):
-                return self.system.pos.copy()
-        return pred
-
-    def _closest_sheet_pair(self, pos: np.ndarray) -> float:
-        """Distance of the closest non-bonded pair of sheet particles within the contact
-        cut-off (a); inf when there is none."""
-        nl = self.system.term("contact").nlist
-        pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
-        if len(pairs) == 0:
-            return float("inf")
-        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-        d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
-        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
-
-    def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
-        """Relax at ``depth`` from the predicted state ``pred``; the state before (an
-        equilibrium at the probe's current depth) is kept for the next prediction."""
-        self._prev_eq = (self.system.pos.copy(), self.indenter.depth)
-        self.system.pos[:] = pred
-        self.indenter.depth = depth
-        res = fire.minimize()
-        self._last_fire = res
-        self.step += res.n_iter
-        self.time += res.n_iter
-        return res.n_iter
-
-    def _penetration(self, pos: np.ndarray) -> float:
-        """How deep the deepest particle sits inside the probe (a); infinite when a particle
-        inside it is above its centre: the sphere has passed it, and the penalty would push
-        it up and out through the top."""
-        ind = self.indenter
-        d = pos - np.array([ind.cx, ind.cy, ind.cz])
-        r = np.sqrt(np.einsum("ij,ij->i", d, d))
-        inside = r < ind.radius
-        if (inside & (d[:, 2] > 0.0)).any():
-            return float("inf")
-        return float(max(0.0, ind.radius - r.min()))
-
-    # ------------------------------------------------------------------ dynamics
-    def _dynamics(self) -> Langevin:
-        ic = self.cfg.integrator
-        sc = self.scene
-        self.speed = sc.speed()
-        if not hasattr(self, "_dyn_start"):
-            self._dyn_start = (self.step, self.indenter.depth, 1.0)
-        return Langevin(self.forces, self.system.pos, self.system.vel,
-                        mass=self.system.mass, dt=self.dt, damping=sc.damping(),
-                        kT=ic.temperature, seed=ic.seed, step=self.step,
-                        force=self.system.force, pre_force=self._move_probe)
-
-    def _move_probe(self, step: int) -> None:
-        # constant speed from the last turning point (down while loading, up while unloading)
-        s0, d0, sign = self._dyn_start
-        if not self.cfg.protocol.speed_ramp:
-            self.indenter.depth = d0 + sign * self.speed * self.dt * (step - s0)
-            return
-        # speed_ramp: v(depth) = speed * max(1, depth/d_r), d_r the first recorded depth. In
-        # the coordinate u(d) = d (d <= d_r), d_r (1 + ln(d/d_r)) (d > d_r), du/dd = speed/v,
-        # the probe moves at the constant speed: closed form in the step, as without the ramp
-        d_r = float(self.schedule[0])
-        u0 = d0 if d0 <= d_r else d_r * (1.0 + np.log(d0 / d_r))
-        u = u0 + sign * self.speed * self.dt * (step - s0)
-        self.indenter.depth = u if u <= d_r else d_r * float(np.exp(u / d_r - 1.0))
-
-    def _advance_dynamic(self, integ: Langevin, target: float) -> Record:
-        down = self.index < self.n_load
-        if not down and self._dyn_start[2] > 0:  # turn the probe around
-            self._dyn_start = (integ.step_count, self.indenter.depth, -1.0)
-        n = 0
-        while (self.indenter.depth < target) if down else (self.indenter.depth > target):
-            integ.step()
-            n += 1
-            if n % GUARD_EVERY == 0:
-                self._guard_dynamics(integ)
-        self.step = integ.step_count
-        self.time = self.step * self.dt
-        return self.measure(self.max_force(), False, n)
-
     # ------------------------------------------------------------------ guards
     #: Archimedes residual above which a dynamic run is flagged as not quasi-static
     QUASISTATIC_TOL = 1e-2
@@ -433,7 +286,20 @@ class Simulation:
             self.warnings.append(msg)
             self.log(msg)
 
-    def _guard_dynamics(self, integ: Langevin) -> None:
+    def closest_sheet_pair(self, pos: np.ndarray) -> float:
+        """Distance of the closest non-bonded pair of sheet particles within the contact
+        cut-off (a); inf when there is none."""
+        nl = self.system.term("contact").nlist
+        pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
+        if len(pairs) == 0:
+            return float("inf")
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+
+    def guard_dynamics(self, integ: Langevin) -> None:
+        """Every :data:`GUARD_EVERY` steps of a dynamic run: stop on a particle moving more
+        than :data:`MAX_STEP` a step, or on a kinetic-energy jump."""
         v = self.system.vel
         v2 = np.einsum("ij,ij->i", v, v)
         step = float(np.sqrt(v2.max())) * self.dt
@@ -458,14 +324,14 @@ class Simulation:
             # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
             rc = self.system.term("contact").cutoff
             kc = self.system.term("contact").strength
-            d = self._closest_sheet_pair(self.system.pos)
+            d = self.closest_sheet_pair(self.system.pos)
             if d < SELF_CONTACT_STOP * rc:
                 raise self._stop(
                     f"self-penetration at depth {rec.depth:.4g} a: two sheet particles of a fold "
                     f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
                     f"through the contact barrier; raise [physics] contact_strength "
                     f"(now {kc:g} gamma a)")
-            if d < 0.5 * rc and not getattr(self, "_warned_contact", False):
+            if d < 0.5 * rc and not self._warned_contact:
                 self._warned_contact = True
                 self.log(f"warning: at depth {rec.depth:.4g} a two sheet particles of a fold are "
                          f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
@@ -500,11 +366,7 @@ class Simulation:
         if self.system.has("contact"):
             nl = self.system.term("contact").nlist.state()
             st.update({f"nlist_{k}": v for k, v in nl.items()})
-        if hasattr(self, "_dyn_start"):
-            st["dyn_start"] = np.array(self._dyn_start, dtype=np.float64)
-        prev = getattr(self, "_prev_eq", None)
-        if prev is not None:  # the quasi-static predictor's previous equilibrium
-            st["prev_eq_pos"], st["prev_eq_depth"] = prev[0].copy(), float(prev[1])
+        st.update(self.protocol.state())
         # the indenter's last reaction: the block-Jacobi preconditioner reads it when the next
         # relaxation starts (mdfilm.precondition), so a restart needs it to continue bit for bit
         st["indenter_reaction"] = np.array(self.indenter.reaction, dtype=np.float64)
@@ -523,12 +385,7 @@ class Simulation:
         if self.system.has("contact"):
             self.system.term("contact").nlist.restore(
                 {k[6:]: v for k, v in st.items() if k.startswith("nlist_")})
-        if "prev_eq_pos" in st:
-            self._prev_eq = (np.array(st["prev_eq_pos"], dtype=np.float64),
-                             float(st["prev_eq_depth"]))
+        self.protocol.restore(st)
         if "indenter_reaction" in st:
             self.indenter.reaction = np.array(st["indenter_reaction"], dtype=np.float64)
-        if "dyn_start" in st:
-            s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
-            self._dyn_start = (int(s0), float(d0), float(sign))
         self.records = list(records)

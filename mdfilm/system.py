@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from .forces._kernels import reduce_chunks, zero3
+from .forces._kernels import chunk_bounds, reduce_chunks, zero3
 from .forces.stencil import build_plan
 from .forces.base import Term
 
@@ -32,8 +32,7 @@ def _remove_mean_xy(out, sbuf):
     n = out.shape[0]
     nchunk = sbuf.shape[0]
     for c in prange(nchunk):
-        lo = (c * n) // nchunk
-        hi = ((c + 1) * n) // nchunk
+        lo, hi = chunk_bounds(c, nchunk, n)
         sx = 0.0
         sy = 0.0
         for i in range(lo, hi):
@@ -49,8 +48,7 @@ def _remove_mean_xy(out, sbuf):
     mx /= n
     my /= n
     for c in prange(nchunk):
-        lo = (c * n) // nchunk
-        hi = ((c + 1) * n) // nchunk
+        lo, hi = chunk_bounds(c, nchunk, n)
         for i in range(lo, hi):
             out[i, 0] -= mx
             out[i, 1] -= my
@@ -66,8 +64,7 @@ def _remove_group_mean_xy(out, group, inv_count, sbuf):
     nchunk = sbuf.shape[0]
     ng = sbuf.shape[1]
     for c in prange(nchunk):
-        lo = (c * n) // nchunk
-        hi = ((c + 1) * n) // nchunk
+        lo, hi = chunk_bounds(c, nchunk, n)
         for g in range(ng):
             sbuf[c, g, 0] = 0.0
             sbuf[c, g, 1] = 0.0
@@ -84,8 +81,7 @@ def _remove_group_mean_xy(out, group, inv_count, sbuf):
         m[g, 0] *= inv_count[g]
         m[g, 1] *= inv_count[g]
     for c in prange(nchunk):
-        lo = (c * n) // nchunk
-        hi = ((c + 1) * n) // nchunk
+        lo, hi = chunk_bounds(c, nchunk, n)
         for i in range(lo, hi):
             g = group[i]
             out[i, 0] -= m[g, 0]
@@ -131,19 +127,6 @@ def _use_threads(n: int) -> None:
     if _THREADS[0] != n:
         numba.set_num_threads(n)
         _THREADS[0] = n
-
-
-def remove_mean_xy(out: np.ndarray, nchunk: int | None = None) -> tuple[float, float]:
-    """Subtract the mean in-plane force from ``out`` (N, 3) in place; returns the mean removed.
-
-    The same as ``out[:, :2] -= out[:, :2].mean(axis=0)`` (to rounding) at ~0.5 ns per
-    particle instead of ~28 (NumPy's mean over the strided columns is slow): use it to hold a
-    periodic film's centre of mass in x and y."""
-    if nchunk is None:
-        nchunk = numba.get_num_threads()
-    if len(out) == 0:
-        return 0.0, 0.0
-    return _remove_mean_xy(out, np.zeros((nchunk, 2)))
 
 
 class System:
@@ -312,7 +295,10 @@ class System:
         return total
 
     def remove_mean_xy(self, out: np.ndarray) -> tuple[float, float]:
-        """Subtract the mean in-plane force from ``out`` (see :func:`remove_mean_xy`).
+        """Subtract the mean in-plane force from ``out`` (N, 3) in place; returns the mean
+        removed. The same as ``out[:, :2] -= out[:, :2].mean(axis=0)`` (to rounding) at ~0.5
+        ns per particle instead of ~28 (NumPy's mean over the strided columns is slow): it
+        holds a periodic film's centre of mass in x and y.
 
         Summed in :data:`MEAN_CHUNKS` fixed chunks whatever the thread count, so a run gives
         bitwise the same trajectory serial and parallel (the fused forces already do)."""

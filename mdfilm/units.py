@@ -23,7 +23,12 @@ in quasi-static mode) and is labelled so.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
+#: sqrt(3), the triangular lattice's geometry (rows sqrt(3)/2 a apart, triangles sqrt(3)/4 a^2):
+#: the one definition every module imports
+SQRT3 = math.sqrt(3.0)
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-#: sqrt(3): the triangular lattice's geometry (row spacing sqrt(3)/2 a, area sqrt(3)/4 a^2)
-SQRT3 = float(np.sqrt(3.0))
+from ..units import SQRT3  # noqa: F401  (re-exported for the kernels)
 
 
 @nb.njit(inline="always", cache=True)

@@ -1,0 +1,283 @@
+"""The indentation protocols as objects: how the probe is driven from one recorded depth to the
+next. :class:`~mdfilm.simulation.Simulation` keeps the schedule, the guards and the records;
+a protocol only advances.
+
+One interface (:class:`Protocol`): ``start()`` before the first ``advance`` of a run call,
+``advance(target) -> Record`` (move the probe to the target depth, return the record there),
+and the restart state ``state() -> dict`` / ``restore(dict)`` (what a checkpoint needs to
+continue it bit for bit, beyond the simulation's own positions and counters).
+
+* :class:`QuasiStatic`: at each depth, relax the film to mechanical equilibrium, warm-started
+  by a secant predictor. The relaxation itself is a replaceable strategy (``relax(depth,
+  prediction) -> RelaxResult``): :class:`FireRelax` (FIRE, or block-Jacobi preconditioned
+  FIRE) by default; a Newton solver plugs in by passing its class as ``relax``.
+* :class:`Dynamic`: damped Langevin dynamics with the probe moving at a constant speed (or a
+  speed proportional to the depth, ``protocol.speed_ramp``).
+
+Everything is reduced units (:mod:`mdfilm.units`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .integrate import FIRE, Langevin
+from .relax import PreconditionedFIRE
+
+#: Largest penetration of a particle into the probe (in units of max(R_i, a)) accepted for a
+#: predicted quasi-static move; beyond it the move is split in halves.
+MAX_PENETRATION = 0.2
+#: Longest single move of the probe in the quasi-static protocol, in units of its contact
+#: radius: a longer depth step is split (unrecorded intermediate relaxations). A sphere moved
+#: by more than its radius can land with film particles in its upper half, which the penalty
+#: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
+#: sphere, a late log-spaced step).
+MAX_MOVE = 0.5
+#: Dynamic runs: the velocity and energy guards run every GUARD_EVERY steps
+GUARD_EVERY = 50
+
+
+@dataclass
+class Record:
+    """One recorded point of the force curve (reduced units)."""
+
+    step: int
+    time: float
+    depth: float
+    force: float
+    energies: dict
+    volume: float
+    edge_radius: float
+    archimedes: float
+    fmax: float
+    converged: bool
+    n_iter: int
+    phase: str
+
+
+@dataclass
+class RelaxResult:
+    """What a relaxation strategy reports: iterations, final largest force, converged."""
+
+    n_iter: int
+    fmax: float
+    converged: bool
+
+
+class Protocol:
+    """Drives the probe of a :class:`~mdfilm.simulation.Simulation` (``sim``) between depths."""
+
+    def __init__(self, sim):
+        self.sim = sim
+
+    def start(self) -> None:
+        """Prepare a run call (integrators, solvers); the state is kept across calls."""
+
+    def advance(self, target: float) -> Record:
+        raise NotImplementedError
+
+    def state(self) -> dict:
+        return {}
+
+    def restore(self, st: dict) -> None:
+        pass
+
+
+# ---------------------------------------------------------------------------------- relaxing
+class FireRelax:
+    """Relaxation strategy: FIRE on the simulation's constrained forces (block-Jacobi
+    preconditioned with ``protocol.preconditioner = "block_jacobi"``), stopping on the largest
+    force and on Archimedes' balance."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        system, p = sim.system, sim.cfg.protocol
+        if p.preconditioner == "block_jacobi":
+            self.fire = PreconditionedFIRE(sim.forces, system, system.pos, ftol=p.relax_ftol,
+                                           max_iter=p.relax_max_iter,
+                                           extra_stop=self._archimedes_ok)
+        else:
+            w = system.omega_max()
+            self.fire = FIRE(sim.forces, system.pos, mass=system.mass, dt=0.5 / w,
+                             dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
+                             max_iter=p.relax_max_iter, extra_stop=self._archimedes_ok)
+
+    def _archimedes_ok(self) -> bool:
+        # necessary condition of equilibrium, cheap: |F - rho g V| / F (NaN when gravity is
+        # not on the whole interface: then only the force criterion applies)
+        sim = self.sim
+        F = sim.indenter.force
+        if abs(F) < 1e-12:
+            return True
+        return not (sim.archimedes(F, sim.volume()) > sim.cfg.protocol.archimedes_tol)
+
+    def relax(self, depth: float, prediction: np.ndarray) -> RelaxResult:
+        """Relax the film with the probe at ``depth``, starting from ``prediction``."""
+        sim = self.sim
+        sim.system.pos[:] = prediction
+        sim.indenter.depth = depth
+        res = self.fire.minimize()
+        return RelaxResult(res.n_iter, res.fmax, res.converged)
+
+
+# ---------------------------------------------------------------------------------- quasi-static
+class QuasiStatic(Protocol):
+    """At each depth, relax to equilibrium, warm-started by a secant predictor.
+
+    ``relax``: the relaxation strategy's class (``cls(sim)`` has ``relax(depth, prediction)
+    -> RelaxResult``), :class:`FireRelax` by default."""
+
+    def __init__(self, sim, relax=FireRelax):
+        super().__init__(sim)
+        self.relax_class = relax
+        self.solver = None
+        self.prev_eq: tuple[np.ndarray, float] | None = None  # last equilibrium, its depth
+        self.last: RelaxResult | None = None
+
+    def start(self) -> None:
+        self.solver = self.relax_class(self.sim)
+
+    def advance(self, target: float) -> Record:
+        """Move the probe to ``target`` and relax.
+
+        The predictor extrapolates the last two equilibria linearly in depth (the particles
+        under the probe move down with it, so the probe never jumps into the film). If the
+        predicted state still has a particle deeper than :data:`MAX_PENETRATION` inside the
+        sphere, the move is split in halves, each relaxed (unrecorded)."""
+        ind = self.sim.indenter
+        n_iter = 0
+        max_move = MAX_MOVE * ind.radius
+        while True:
+            d0 = ind.depth
+            step = target - d0
+            if abs(step) > max_move:
+                # too far for one move: relax at an intermediate depth first (unrecorded)
+                part = max_move * np.sign(step)
+                n_iter += self._relax_to(d0 + part, self.predict(part))
+                continue
+            pred = self.predict(step)
+            ind.depth = target
+            ok = self._penetration(pred) <= MAX_PENETRATION * max(ind.radius, 1.0)
+            ind.depth = d0
+            if ok or abs(step) < 1e-3:
+                break
+            n_iter += self._relax_to(d0 + 0.5 * step, self.predict(0.5 * step))
+        n_iter += self._relax_to(target, pred)
+        return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
+
+    def predict(self, step: float) -> np.ndarray:
+        """The state expected after moving the probe by ``step`` (secant extrapolation)."""
+        sim = self.sim
+        system, depth = sim.system, sim.indenter.depth
+        prev = self.prev_eq
+        if prev is None or prev[1] == depth:
+            return system.pos.copy()
+        last = depth - prev[1]
+        rate = (system.pos - prev[0]) / last
+        # extrapolate no further than the last step: the response is nonlinear (a tent,
+        # wrinkles), and a long linear extrapolation lands far from the new equilibrium
+        pred = system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
+        if system.has("contact"):
+            # folds: extrapolating two layers of a fold can carry them through each other, and
+            # the contact repulsion K sin(pi r / r_c) vanishes at r = 0, so a pair predicted
+            # closer than r_c / 2 may never be pushed back. Then start from the last state.
+            rc = system.term("contact").cutoff
+            d_pred = sim.closest_sheet_pair(pred)
+            if d_pred < 0.5 * rc and d_pred < sim.closest_sheet_pair(system.pos):
+                return system.pos.copy()
+        return pred
+
+    def _relax_to(self, depth: float, pred: np.ndarray) -> int:
+        """Relax at ``depth`` from the predicted state ``pred``; the state before (an
+        equilibrium at the probe's current depth) is kept for the next prediction."""
+        sim = self.sim
+        self.prev_eq = (sim.system.pos.copy(), sim.indenter.depth)
+        res = self.last = self.solver.relax(depth, pred)
+        sim.step += res.n_iter
+        sim.time += res.n_iter
+        return res.n_iter
+
+    def _penetration(self, pos: np.ndarray) -> float:
+        """How deep the deepest particle sits inside the probe (a); infinite when a particle
+        inside it is above its centre: the sphere has passed it, and the penalty would push
+        it up and out through the top."""
+        ind = self.sim.indenter
+        d = pos - np.array([ind.cx, ind.cy, ind.cz])
+        r = np.sqrt(np.einsum("ij,ij->i", d, d))
+        inside = r < ind.radius
+        if (inside & (d[:, 2] > 0.0)).any():
+            return float("inf")
+        return float(max(0.0, ind.radius - r.min()))
+
+    def state(self) -> dict:
+        if self.prev_eq is None:
+            return {}
+        # the predictor's previous equilibrium
+        return {"prev_eq_pos": self.prev_eq[0].copy(), "prev_eq_depth": float(self.prev_eq[1])}
+
+    def restore(self, st: dict) -> None:
+        if "prev_eq_pos" in st:
+            self.prev_eq = (np.array(st["prev_eq_pos"], dtype=np.float64),
+                            float(st["prev_eq_depth"]))
+
+
+# ---------------------------------------------------------------------------------- dynamics
+class Dynamic(Protocol):
+    """Damped Langevin dynamics, the probe moving at ``speed`` from the last turning point
+    (``turn = (step, depth, sign)``: down while loading, up while unloading)."""
+
+    def __init__(self, sim):
+        super().__init__(sim)
+        self.speed = sim.scene.speed()
+        self.turn: tuple[int, float, float] | None = None
+        self.integrator: Langevin | None = None
+
+    def start(self) -> None:
+        sim = self.sim
+        ic = sim.cfg.integrator
+        self.speed = sim.scene.speed()
+        if self.turn is None:
+            self.turn = (sim.step, sim.indenter.depth, 1.0)
+        self.integrator = Langevin(sim.forces, sim.system.pos, sim.system.vel,
+                                   mass=sim.system.mass, dt=sim.dt, damping=sim.scene.damping(),
+                                   kT=ic.temperature, seed=ic.seed, step=sim.step,
+                                   force=sim.system.force, pre_force=self.move_probe)
+
+    def move_probe(self, step: int) -> None:
+        """The probe's depth at integration step ``step``."""
+        sim = self.sim
+        s0, d0, sign = self.turn
+        if not sim.cfg.protocol.speed_ramp:
+            sim.indenter.depth = d0 + sign * self.speed * sim.dt * (step - s0)
+            return
+        # speed_ramp: v(depth) = speed * max(1, depth/d_r), d_r the first recorded depth. In
+        # the coordinate u(d) = d (d <= d_r), d_r (1 + ln(d/d_r)) (d > d_r), du/dd = speed/v,
+        # the probe moves at the constant speed: closed form in the step, as without the ramp
+        d_r = float(sim.schedule[0])
+        u0 = d0 if d0 <= d_r else d_r * (1.0 + np.log(d0 / d_r))
+        u = u0 + sign * self.speed * sim.dt * (step - s0)
+        sim.indenter.depth = u if u <= d_r else d_r * float(np.exp(u / d_r - 1.0))
+
+    def advance(self, target: float) -> Record:
+        sim, integ = self.sim, self.integrator
+        down = sim.index < sim.n_load
+        if not down and self.turn[2] > 0:  # turn the probe around
+            self.turn = (integ.step_count, sim.indenter.depth, -1.0)
+        n = 0
+        while (sim.indenter.depth < target) if down else (sim.indenter.depth > target):
+            integ.step()
+            n += 1
+            if n % GUARD_EVERY == 0:
+                sim.guard_dynamics(integ)
+        sim.step = integ.step_count
+        sim.time = sim.step * sim.dt
+        return sim.measure(sim.max_force(), False, n)
+
+    def state(self) -> dict:
+        return {} if self.turn is None else {"dyn_start": np.array(self.turn, dtype=np.float64)}
+
+    def restore(self, st: dict) -> None:
+        if "dyn_start" in st:
+            s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
+            self.turn = (int(s0), float(d0), float(sign))
