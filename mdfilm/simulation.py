@@ -58,6 +58,38 @@ class StopRun(Exception):
         return self.message
 
 
+def closest_sheet_pair(nl, pos: np.ndarray) -> float:
+    """Distance of the closest non-bonded pair of sheet particles of the contact term's
+    neighbour list ``nl`` within its cut-off (a); inf when there is none."""
+    pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
+    if len(pairs) == 0:
+        return float("inf")
+    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+    d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+
+
+def _checked_time_step(scene: Scene, system: System, log) -> tuple[float, float]:
+    """(dt, dt_limit) of the scene for this system; a configured ``dt`` at or above the
+    stability limit ``2/omega_max`` (all active terms) is a config error unless
+    ``integrator.allow_unstable_dt``."""
+    dt, limit = scene.time_step(system.omega_max())
+    ic = scene.config.integrator
+    if ic.dt != "auto" and dt >= limit:
+        from .config import ConfigError
+
+        if not ic.allow_unstable_dt:
+            raise ConfigError(
+                "integrator.dt", ic.dt,
+                f"a time step below the stability limit 2/omega_max = {limit:.4g} "
+                f"tau of this scene (omega_max = {system.omega_max():.4g}, all active "
+                "terms)", hint="use dt = \"auto\" or set allow_unstable_dt = true to "
+                "run it anyway")
+        log(f"warning: integrator.dt = {dt:.4g} tau is above the stability limit "
+            f"{limit:.4g} tau (allow_unstable_dt = true)")
+    return dt, limit
+
+
 class Simulation:
     """Runs one scene's indentation.
 
@@ -86,20 +118,7 @@ class Simulation:
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
         self.warnings: list[str] = []
-        self.dt, self.dt_limit = scene.time_step(self.system.omega_max())
-        ic = self.cfg.integrator
-        if ic.dt != "auto" and self.dt >= self.dt_limit:
-            from .config import ConfigError
-
-            if not ic.allow_unstable_dt:
-                raise ConfigError(
-                    "integrator.dt", ic.dt,
-                    f"a time step below the stability limit 2/omega_max = {self.dt_limit:.4g} "
-                    f"tau of this scene (omega_max = {self.system.omega_max():.4g}, all active "
-                    "terms)", hint="use dt = \"auto\" or set allow_unstable_dt = true to "
-                    "run it anyway")
-            self.log(f"warning: integrator.dt = {self.dt:.4g} tau is above the stability limit "
-                     f"{self.dt_limit:.4g} tau (allow_unstable_dt = true)")
+        self.dt, self.dt_limit = _checked_time_step(scene, self.system, self.log)
         self.step = 0          # integration steps or relaxation iterations so far
         self.time = 0.0
         self.index = 0         # next entry of the schedule
@@ -118,21 +137,10 @@ class Simulation:
         self._warned_contact = False
 
     # the dynamic protocol's probe motion (tests drive it directly)
-    @property
-    def speed(self) -> float:
-        return self.protocol.speed
-
-    @speed.setter
-    def speed(self, v: float) -> None:
-        self.protocol.speed = v
-
-    @property
-    def _dyn_start(self):
-        return self.protocol.turn
-
-    @_dyn_start.setter
-    def _dyn_start(self, v) -> None:
-        self.protocol.turn = v
+    speed = property(lambda self: self.protocol.speed,
+                     lambda self, v: setattr(self.protocol, "speed", v))
+    _dyn_start = property(lambda self: self.protocol.turn,
+                          lambda self, v: setattr(self.protocol, "turn", v))
 
     def _move_probe(self, step: int) -> None:
         self.protocol.move_probe(step)
@@ -287,15 +295,8 @@ class Simulation:
             self.log(msg)
 
     def closest_sheet_pair(self, pos: np.ndarray) -> float:
-        """Distance of the closest non-bonded pair of sheet particles within the contact
-        cut-off (a); inf when there is none."""
-        nl = self.system.term("contact").nlist
-        pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
-        if len(pairs) == 0:
-            return float("inf")
-        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-        d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
-        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+        """Closest non-bonded sheet pair within the contact cut-off (a); inf when none."""
+        return closest_sheet_pair(self.system.term("contact").nlist, pos)
 
     def guard_dynamics(self, integ: Langevin) -> None:
         """Every :data:`GUARD_EVERY` steps of a dynamic run: stop on a particle moving more

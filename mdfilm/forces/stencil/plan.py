@@ -71,6 +71,41 @@ def _triangle_of(nbr: np.ndarray, a, b, c):
     return q, kind
 
 
+def _packed_bond_types(btype, n, nx, ny, W) -> np.ndarray:
+    """Bond types per slot packed two bits a slot (slot s: bits 2s, 2s+1), padded like the
+    position rows: ``BT[R, C + 1]``."""
+    BT = np.zeros((ny, W), np.uint16)
+    if btype is not None:
+        packed = np.zeros(n, np.uint16)
+        for sl in range(6):
+            packed |= (btype[:, sl].astype(np.uint16) << np.uint16(2 * sl))
+        BT[:, 1:nx + 1] = packed.reshape(ny, nx)
+    return BT
+
+
+def _row_table(mask, nx, ny, W):
+    """For a per-particle bit mask ``(ny, nx)`` (or None): (row -> its index in the table,
+    the table of the rows that have bits (+ a zero row for the others), the padded column
+    range ``[c0, c1)`` of each row's bits (the whole row when the range reaches a periodic
+    edge, so that the ghost columns are right), the columns per row, the rows)."""
+    rows = np.zeros(0, np.int64) if mask is None else np.flatnonzero((mask != 0).any(axis=1))
+    index = np.full(ny, len(rows), np.int64)
+    index[rows] = np.arange(len(rows))
+    table = np.zeros((len(rows) + 1, W), np.uint8)
+    c0 = np.zeros(ny, np.int64)
+    c1 = np.zeros(ny, np.int64)
+    ncols = np.zeros(ny)
+    for R in rows.tolist():
+        table[index[R], 1:nx + 1] = mask[R]
+        cols = np.flatnonzero(mask[R] != 0)
+        lo, hi = int(cols.min()), int(cols.max()) + 1
+        if lo == 0 or hi == nx:
+            lo, hi = 0, nx
+        c0[R], c1[R] = lo + 1, hi + 1
+        ncols[R] = hi - lo
+    return index, table, c0, c1, ncols, rows
+
+
 class StencilPlan:
     """Everything :func:`fused_forces` needs for one set of fused terms (see :func:`build_plan`).
 
@@ -96,111 +131,20 @@ class StencilPlan:
                       if hasattr(t, attr)]
         W = nx + 2 + PAD  # ghost columns 0 and nx + 1, then the padding of the rounded loops
         self.W = W
-        # bond types per slot packed two bits a slot (slot s: bits 2s, 2s+1), padded like the
-        # position rows: BT[R, C + 1]
-        self.BT = np.zeros((ny, W), np.uint16)
-        if btype is not None:
-            packed = np.zeros(n, np.uint16)
-            for sl in range(6):
-                packed |= (btype[:, sl].astype(np.uint16) << np.uint16(2 * sl))
-            self.BT[:, 1:nx + 1] = packed.reshape(ny, nx)
-        # which particles touch an active triangle
-        touch = np.zeros(n, bool)
-        tri_rows = np.zeros(0, np.int64)
-        if hmask is not None:
-            hm = hmask.reshape(ny, nx)
-            upa = (hm & 7) != 0
-            dna = (hm & 56) != 0
-            nbr = neighbour_table(nx, ny)
-            q = np.arange(n)
-            upq = q[upa.ravel()]
-            dnq = q[dna.ravel()]
-            touch[upq] = True
-            touch[nbr[upq, 0]] = True
-            touch[nbr[upq, 1]] = True
-            touch[dnq] = True
-            touch[nbr[dnq, 1]] = True
-            touch[nbr[dnq, 2]] = True
-            tri_rows = np.flatnonzero((hm != 0).any(axis=1))
-        # hinge bits of the rows with active triangles (+ a zero row for the others) and the
-        # padded column range [bc0, bc1) of their active triangles (the whole row when the
-        # range reaches a periodic edge, so that the ghost columns are right)
-        self.trow = np.full(ny, len(tri_rows), np.int64)
-        self.trow[tri_rows] = np.arange(len(tri_rows))
-        self.HM = np.zeros((len(tri_rows) + 1, W), np.uint8)
-        self.bc0 = np.zeros(ny, np.int64)
-        self.bc1 = np.zeros(ny, np.int64)
-        bcols = np.zeros(ny)
-        if hmask is not None:
-            hm = hmask.reshape(ny, nx)
-            for R in tri_rows.tolist():
-                self.HM[self.trow[R], 1:nx + 1] = hm[R]
-                cols = np.flatnonzero(hm[R] != 0)
-                lo, hi = int(cols.min()), int(cols.max()) + 1
-                if lo == 0 or hi == nx:
-                    lo, hi = 0, nx
-                self.bc0[R], self.bc1[R] = lo + 1, hi + 1
-                bcols[R] = hi - lo
-        self.has_bend_rows = len(tri_rows) > 0
-        # private ring buffers per chunk: positions, normals (+ 1/|m|), G (+ a zero slot)
+        self.BT = _packed_bond_types(btype, n, nx, ny, W)
+        touch, bcols = self._bending_rows(hmask)
+        tcols = self._tilt_rows(tmask)
+        # private ring buffers per chunk: positions, normals (+ 1/|m|), G (+ a zero slot),
+        # tilted gravity's (h, q) per up/down triangle, the row's forces
         self.Xr = np.zeros((nchunk, 3, RING, W))
         nb_ = RING if self.has_bend_rows else 1
         self.NUr = np.zeros((nchunk, 4, nb_, W))
         self.NDr = np.zeros((nchunk, 4, nb_, W))
         self.GUr = np.zeros((nchunk, 3, RING + 1, W))
         self.GDr = np.zeros((nchunk, 3, RING + 1, W))
-        # tilted gravity: the triangles of the term (bit 1 up, bit 2 down) of each row that has
-        # any, their padded column range, the rows whose particles touch one (this row's or
-        # the row below's triangles), and per-chunk rings of (h, q) per up/down triangle
-        tg_rows = np.zeros(0, np.int64)
-        self.tgrow = np.zeros(ny, np.uint8)
-        self.tc0 = np.zeros(ny, np.int64)
-        self.tc1 = np.zeros(ny, np.int64)
-        tcols = np.zeros(ny)
-        if tmask is not None:
-            tm = tmask.reshape(ny, nx)
-            tg_rows = np.flatnonzero((tm != 0).any(axis=1))
-        self.trg = np.full(ny, len(tg_rows), np.int64)
-        self.trg[tg_rows] = np.arange(len(tg_rows))
-        self.TGM = np.zeros((len(tg_rows) + 1, W), np.uint8)
-        if tmask is not None:
-            for R in tg_rows.tolist():
-                self.TGM[self.trg[R], 1:nx + 1] = tm[R]
-                cols = np.flatnonzero(tm[R] != 0)
-                lo, hi = int(cols.min()), int(cols.max()) + 1
-                if lo == 0 or hi == nx:
-                    lo, hi = 0, nx
-                self.tc0[R], self.tc1[R] = lo + 1, hi + 1
-                tcols[R] = hi - lo
-                self.tgrow[R] = 1
-                self.tgrow[(R + 1) % ny] = 1
-        self.has_tilt_rows = len(tg_rows) > 0
         self.TGr = np.zeros((nchunk, 4, RING + 1 if self.has_tilt_rows else 1, W))
-        # row segments: runs of one kind
-        bt = btype if btype is not None else np.zeros((n, 6), np.int8)
-        liquid_all = (bt == BT_LIQUID).all(axis=1) & ~touch
-        none_all = (bt == BT_NONE).all(axis=1) & ~touch
-        kind = np.where(liquid_all, SEG_LIQUID, np.where(none_all, SEG_NONE, SEG_MIXED))
-        kind = kind.reshape(ny, nx).copy()
-        for R in range(ny):
-            _widen_mixed_runs(kind[R], MIXED_BLOCK)
-        segs, ptr, cost = [], [0], np.zeros(ny)
-        weight = {SEG_NONE: 0.2, SEG_LIQUID: 1.0, SEG_MIXED: 4.0}
-        for R in range(ny):
-            k = kind[R]
-            cut = np.flatnonzero(np.diff(k)) + 1
-            starts = np.concatenate([[0], cut])
-            ends = np.concatenate([cut, [nx]])
-            for s0, s1 in zip(starts.tolist(), ends.tolist()):
-                segs.append((s0, s1, int(k[s0])))
-                cost[R] += weight[int(k[s0])] * (s1 - s0)
-            # transposes, gravity, indenter; bending; tilted gravity
-            cost[R] += 1.5 * nx + 5.0 * bcols[R] + 0.5 * tcols[R] + 1.5 * nx * self.tgrow[R]
-            ptr.append(len(segs))
-        self.segs = np.array(segs, np.int64).reshape(-1, 3)
-        self.seg_ptr = np.array(ptr, np.int64)
-        self.row_chunks = _balanced_chunks(cost, nchunk)
         self.Fbuf = np.zeros((nchunk, 3, W))
+        self._segments(btype, touch, bcols, tcols)
         # gravity weights (how many times each particle is a member)
         self.gw = np.zeros(n, np.uint8)
         if gravity is not None:
@@ -218,6 +162,62 @@ class StencilPlan:
                         (gravity, E_GRAVITY), (indenter, E_INDENTER), (tilted, E_TILTED))
                        if t is not None]
         self.bytes = sum(a.nbytes for a in vars(self).values() if isinstance(a, np.ndarray))
+
+    def _bending_rows(self, hmask):
+        """Hinge bits of the rows with active triangles (+ a zero row for the others), their
+        padded column ranges ``[bc0, bc1)``; returns (which particles touch an active
+        triangle, active columns per row)."""
+        n, nx, ny = self.n, self.nx, self.ny
+        touch = np.zeros(n, bool)
+        hm = None if hmask is None else hmask.reshape(ny, nx)
+        if hm is not None:
+            nbr = neighbour_table(nx, ny)
+            q = np.arange(n)
+            upq = q[((hm & 7) != 0).ravel()]
+            dnq = q[((hm & 56) != 0).ravel()]
+            for part in (upq, nbr[upq, 0], nbr[upq, 1], dnq, nbr[dnq, 1], nbr[dnq, 2]):
+                touch[part] = True
+        self.trow, self.HM, self.bc0, self.bc1, bcols, rows = _row_table(hm, nx, ny, self.W)
+        self.has_bend_rows = len(rows) > 0
+        return touch, bcols
+
+    def _tilt_rows(self, tmask):
+        """Tilted gravity: the triangles of the term (bit 1 up, bit 2 down) of each row that
+        has any, their padded column ranges ``[tc0, tc1)`` and the rows whose particles touch
+        one (this row's or the row below's triangles); returns the columns per row."""
+        nx, ny = self.nx, self.ny
+        tm = None if tmask is None else tmask.reshape(ny, nx)
+        self.trg, self.TGM, self.tc0, self.tc1, tcols, rows = _row_table(tm, nx, ny, self.W)
+        self.tgrow = np.zeros(ny, np.uint8)
+        self.tgrow[rows] = 1
+        self.tgrow[(rows + 1) % ny] = 1
+        self.has_tilt_rows = len(rows) > 0
+        return tcols
+
+    def _segments(self, btype, touch, bcols, tcols) -> None:
+        """Row segments (runs of one kind: no bond, all liquid, mixed) and the rows' chunks,
+        balanced on an estimate of each row's cost."""
+        n, nx, ny = self.n, self.nx, self.ny
+        bt = btype if btype is not None else np.zeros((n, 6), np.int8)
+        liquid_all = (bt == BT_LIQUID).all(axis=1) & ~touch
+        none_all = (bt == BT_NONE).all(axis=1) & ~touch
+        kind = np.where(liquid_all, SEG_LIQUID, np.where(none_all, SEG_NONE, SEG_MIXED))
+        kind = kind.reshape(ny, nx).copy()
+        segs, ptr, cost = [], [0], np.zeros(ny)
+        weight = {SEG_NONE: 0.2, SEG_LIQUID: 1.0, SEG_MIXED: 4.0}
+        for R in range(ny):
+            k = kind[R]
+            _widen_mixed_runs(k, MIXED_BLOCK)
+            cut = np.flatnonzero(np.diff(k)) + 1
+            for s0, s1 in zip([0] + cut.tolist(), cut.tolist() + [nx]):
+                segs.append((s0, s1, int(k[s0])))
+                cost[R] += weight[int(k[s0])] * (s1 - s0)
+            # transposes, gravity, indenter; bending; tilted gravity
+            cost[R] += 1.5 * nx + 5.0 * bcols[R] + 0.5 * tcols[R] + 1.5 * nx * self.tgrow[R]
+            ptr.append(len(segs))
+        self.segs = np.array(segs, np.int64).reshape(-1, 3)
+        self.seg_ptr = np.array(ptr, np.int64)
+        self.row_chunks = _balanced_chunks(cost, self.nchunk)
 
     def stale(self) -> bool:
         """Whether a term's topology array was replaced since the plan was built."""
@@ -326,33 +326,14 @@ def _balanced_chunks(cost, nchunk: int) -> np.ndarray:
     return b
 
 
-def build_plan(terms, n: int, box, nchunk: int):
-    """(plan, fused terms) for the lattice terms of ``terms``, or (None, []) if none can be
-    fused. Only terms of exactly these six classes are fused: Stretch, LiquidSprings,
-    Bending, GravityLinear, Indenter, TiltedGravity (a subclass may have changed the
-    physics)."""
-    from ..bending import Bending
-    from ..gravity_linear import GravityLinear
-    from ..indenter import Indenter
-    from ..liquid_springs import LiquidSprings
-    from ..stretch import Stretch
-    from ..tilted_gravity import TiltedGravity
-
-    shape = grid_shape(n, box)
-    if shape is None:
-        return None, []
-    nx, ny = shape
-    by = {}
-    for t in terms:
-        if type(t) in (Stretch, LiquidSprings, Bending, GravityLinear, Indenter, TiltedGravity):
-            by[type(t)] = t
-    if not by:
-        return None, []
-    nbr = neighbour_table(nx, ny)
+def _bond_types(by: dict, nbr: np.ndarray, n: int):
+    """(btype (N, 6) per particle and slot, the bond terms it represents) of the stretch and
+    liquid-spring terms in ``by`` (a term whose bonds are not lattice bonds, list one twice or
+    one the other term has is left out)."""
     btype = np.zeros((n, 6), np.int8)
     used = []
-    for cls, code in ((Stretch, BT_STRETCH), (LiquidSprings, BT_LIQUID)):
-        t = by.get(cls)
+    for name, code in (("stretch", BT_STRETCH), ("liquid", BT_LIQUID)):
+        t = by.get(name)
         if t is None:
             continue
         b = np.asarray(t.bonds, np.int64).reshape(-1, 2)
@@ -370,90 +351,111 @@ def build_plan(terms, n: int, box, nchunk: int):
         btype[i, slots] = code
         btype[j, back] = code
         used.append(t)
-    hmask = None
-    bt = by.get(Bending)
-    if bt is not None:
-        h = np.asarray(bt.hinges, np.int64).reshape(-1, 4)
-        ok = True
-        hmask = np.zeros(n, np.uint8)
-        if len(h):
-            if h.min() < 0 or h.max() >= n:
-                ok = False
-            else:
-                ta = _triangle_of(nbr, h[:, 0], h[:, 1], h[:, 2])
-                tb = _triangle_of(nbr, h[:, 3], h[:, 2], h[:, 1])
-                ok = ta is not None and tb is not None
-            if ok:
-                (qa, ka), (qb, kb) = ta, tb
-                # order each hinge as (up triangle u, down triangle d)
-                qu = np.where(ka == 0, qa, qb)
-                qd = np.where(ka == 0, qb, qa)
-                if not (ka != kb).all():
-                    ok = False
-                else:
-                    # which edge of up(qu) is shared with down(qd)
-                    se = nbr[qu, 5]
-                    e_ = nbr[qu, 0]
-                    e0 = qd == se
-                    e1 = qd == e_
-                    e2 = qd == qu
-                    if not (e0 | e1 | e2).all():
-                        ok = False
-                    else:
-                        ebit = np.where(e0, 1, np.where(e1, 2, 4)).astype(np.uint8)
-                        # the down triangle's edge: e0 -> f1 (up(NW(SE)) = up(qu)),
-                        # e1 -> f2 (up(W(E))), e2 -> f0 (up(qd))
-                        fbit = np.where(e0, 16, np.where(e1, 32, 8)).astype(np.uint8)
-                        key_u = qu * 8 + np.log2(ebit).astype(np.int64)
-                        if len(np.unique(key_u)) != len(key_u):
-                            ok = False  # a hinge listed twice
-                        else:
-                            np.bitwise_or.at(hmask, qu, ebit)
-                            np.bitwise_or.at(hmask, qd, fbit)
-        if ok:
-            used.append(bt)
-        else:
-            hmask = None
-    gt = by.get(GravityLinear)
-    if gt is not None:
-        m = np.asarray(gt.members, np.int64)
-        if len(m) == 0 or (m.min() >= 0 and m.max() < n and
-                           np.bincount(m, minlength=n).max() <= 255):
-            used.append(gt)
-        else:
-            gt = None
-    it = by.get(Indenter)
-    if it is not None:
-        used.append(it)
-    tmask = None
-    tg = by.get(TiltedGravity)
-    if tg is not None:
-        tri = np.asarray(tg.triangles, np.int64).reshape(-1, 3)
-        tmask = np.zeros(n, np.uint8)
-        ok = True
-        if len(tri):
-            if tri.min() < 0 or tri.max() >= n:
-                ok = False
-            else:
-                found = _triangle_of(nbr, tri[:, 0], tri[:, 1], tri[:, 2])
-                if found is None:
-                    ok = False  # not lattice triangles, or clockwise (negative area)
-                else:
-                    q, kind = found
-                    key = q * 2 + kind
-                    if len(np.unique(key)) != len(key):
-                        ok = False  # a triangle listed twice
-                    else:
-                        np.bitwise_or.at(tmask, q, (1 << kind).astype(np.uint8))
-        if ok:
-            used.append(tg)
-        else:
-            tmask = None
+    return btype, used
+
+
+def _hinge_mask(hinges, nbr: np.ndarray, n: int):
+    """Per-particle hinge bits (bits 0-2: the edges e0-e2 of up(p), 3-5: f0-f2 of down(p)) of
+    a bending term's hinges, or None if some hinge is not a pair of lattice triangles (or is
+    listed twice)."""
+    h = np.asarray(hinges, np.int64).reshape(-1, 4)
+    hmask = np.zeros(n, np.uint8)
+    if not len(h):
+        return hmask
+    if h.min() < 0 or h.max() >= n:
+        return None
+    ta = _triangle_of(nbr, h[:, 0], h[:, 1], h[:, 2])
+    tb = _triangle_of(nbr, h[:, 3], h[:, 2], h[:, 1])
+    if ta is None or tb is None:
+        return None
+    (qa, ka), (qb, kb) = ta, tb
+    if not (ka != kb).all():
+        return None
+    # order each hinge as (up triangle u, down triangle d); which edge of up(qu) is shared
+    qu = np.where(ka == 0, qa, qb)
+    qd = np.where(ka == 0, qb, qa)
+    e0 = qd == nbr[qu, 5]
+    e1 = qd == nbr[qu, 0]
+    e2 = qd == qu
+    if not (e0 | e1 | e2).all():
+        return None
+    ebit = np.where(e0, 1, np.where(e1, 2, 4)).astype(np.uint8)
+    # the down triangle's edge: e0 -> f1 (up(NW(SE)) = up(qu)), e1 -> f2 (up(W(E))),
+    # e2 -> f0 (up(qd))
+    fbit = np.where(e0, 16, np.where(e1, 32, 8)).astype(np.uint8)
+    key_u = qu * 8 + np.log2(ebit).astype(np.int64)
+    if len(np.unique(key_u)) != len(key_u):
+        return None  # a hinge listed twice
+    np.bitwise_or.at(hmask, qu, ebit)
+    np.bitwise_or.at(hmask, qd, fbit)
+    return hmask
+
+
+def _triangle_mask(triangles, nbr: np.ndarray, n: int):
+    """Per-particle bits (1: up(p), 2: down(p)) of a tilted-gravity term's triangles, or None
+    if some is not a counter-clockwise lattice triangle (or is listed twice)."""
+    tri = np.asarray(triangles, np.int64).reshape(-1, 3)
+    tmask = np.zeros(n, np.uint8)
+    if not len(tri):
+        return tmask
+    if tri.min() < 0 or tri.max() >= n:
+        return None
+    found = _triangle_of(nbr, tri[:, 0], tri[:, 1], tri[:, 2])
+    if found is None:
+        return None  # not lattice triangles, or clockwise (negative area)
+    q, kind = found
+    key = q * 2 + kind
+    if len(np.unique(key)) != len(key):
+        return None  # a triangle listed twice
+    np.bitwise_or.at(tmask, q, (1 << kind).astype(np.uint8))
+    return tmask
+
+
+def _members_ok(members, n: int) -> bool:
+    """Linear gravity's members fit the stencil's per-particle weights (uint8)."""
+    m = np.asarray(members, np.int64)
+    return len(m) == 0 or bool(m.min() >= 0 and m.max() < n and
+                               np.bincount(m, minlength=n).max() <= 255)
+
+
+def build_plan(terms, n: int, box, nchunk: int):
+    """(plan, fused terms) for the lattice terms of ``terms``, or (None, []) if none can be
+    fused. Only terms of exactly these six classes are fused: Stretch, LiquidSprings,
+    Bending, GravityLinear, Indenter, TiltedGravity (a subclass may have changed the
+    physics)."""
+    from ..bending import Bending
+    from ..gravity_linear import GravityLinear
+    from ..indenter import Indenter
+    from ..liquid_springs import LiquidSprings
+    from ..stretch import Stretch
+    from ..tilted_gravity import TiltedGravity
+
+    shape = grid_shape(n, box)
+    if shape is None:
+        return None, []
+    nx, ny = shape
+    names = {Stretch: "stretch", LiquidSprings: "liquid", Bending: "bending",
+             GravityLinear: "gravity", Indenter: "indenter", TiltedGravity: "tilted"}
+    by = {names[type(t)]: t for t in terms if type(t) in names}
+    if not by:
+        return None, []
+    nbr = neighbour_table(nx, ny)
+    btype, used = _bond_types(by, nbr, n)
+    hmask = tmask = None
+    if "bending" in by:
+        hmask = _hinge_mask(by["bending"].hinges, nbr, n)
+        if hmask is not None:
+            used.append(by["bending"])
+    if "gravity" in by and _members_ok(by["gravity"].members, n):
+        used.append(by["gravity"])
+    if "indenter" in by:
+        used.append(by["indenter"])
+    if "tilted" in by:
+        tmask = _triangle_mask(by["tilted"].triangles, nbr, n)
+        if tmask is not None:
+            used.append(by["tilted"])
     if not used:
         return None, []
-    kw = {}
-    for t in used:
-        kw[{Stretch: "stretch", LiquidSprings: "liquid", Bending: "bending",
-            GravityLinear: "gravity", Indenter: "indenter", TiltedGravity: "tilted"}[type(t)]] = t
+    kw = {names[type(t)]: t for t in used}
     plan = StencilPlan(n, nx, ny, box, nchunk, btype=btype, hmask=hmask, tmask=tmask, **kw)
     return plan, used
