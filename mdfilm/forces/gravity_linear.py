@@ -42,6 +42,21 @@ def gravity_model(scene) -> tuple[str, str]:
     return g, f"{why}; on the {on}"
 
 
+def gravity_decision(scene, model: str) -> Decision:
+    """The decision of the gravity term ``model`` (``"linear"`` or ``"tilted"``)."""
+    g, why = gravity_model(scene)
+    return Decision(g == model, why)
+
+
+def gravity_omega2(params, model: str) -> float:
+    """omega^2 bound ``k_g = (sqrt(3)/2) rho g`` of the gravity term ``model`` (``"linear"``
+    or ``"tilted"``), 0 when ``[physics] gravity`` rules it out: both bound a particle by its
+    flat column's weight (tilted gravity's in-plane part is second order in z)."""
+    if params.config.physics.gravity in ("off", "tilted" if model == "linear" else "linear"):
+        return 0.0
+    return SQRT3 / 2.0 * params.weight_density
+
+
 @nb.njit(cache=True)
 def z_hessian(H, members, kz):
     """``kz`` into the zz block of each member (once per membership)."""
@@ -104,21 +119,18 @@ class GravityLinear(Term):
 
     @classmethod
     def decide(cls, scene):
-        g, why = gravity_model(scene)
-        return Decision(g == "linear", why)
+        return gravity_decision(scene, "linear")
 
     @classmethod
-    def build(cls, scene):
+    def build(cls, scene):  # every particle, or the sheet's (the paper's variant)
+        everyone = scene.config.physics.gravity_on == "interface"
         lat = scene.lattice
-        members = (np.arange(lat.n) if scene.config.physics.gravity_on == "interface"
-                   else np.flatnonzero(lat.is_sheet))
-        return cls(members, scene.weight_density)
+        return cls(np.arange(lat.n) if everyone else np.flatnonzero(lat.is_sheet),
+                   scene.weight_density)
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.physics.gravity in ("tilted", "off"):
-            return 0.0
-        return SQRT3 / 2.0 * params.weight_density
+        return gravity_omega2(params, "linear")
 
     @classmethod
     def lammps(cls, scene):

@@ -15,8 +15,8 @@ import numpy as np
 from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds, min_image
-from .base import Decision, LammpsRefusal, Term, virial_args
-from .gravity_linear import gravity_model
+from .base import LammpsRefusal, Term, virial_args
+from .gravity_linear import gravity_decision, gravity_model, gravity_omega2
 
 
 THIRD = 1.0 / 3.0
@@ -137,8 +137,7 @@ class TiltedGravity(Term):
 
     @classmethod
     def decide(cls, scene):
-        g, why = gravity_model(scene)
-        return Decision(g == "tilted", why)
+        return gravity_decision(scene, "tilted")
 
     @classmethod
     def build(cls, scene):
@@ -156,9 +155,7 @@ class TiltedGravity(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.physics.gravity in ("linear", "off"):
-            return 0.0
-        return cls.bound(params.weight_density)
+        return gravity_omega2(params, "tilted")
 
     @classmethod
     def lammps(cls, scene):
