@@ -10,10 +10,16 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
+from .base import Decision, LammpsPart, Term, virial_args
 
-SQRT3 = float(np.sqrt(3.0))
+
+@nb.njit(inline="always", cache=True)
+def liquid_bond(r2, k):
+    """One zero-rest-length spring ``k/2 r^2``: (``c``, energy) with the force on the bond's
+    first end ``c d`` (``c = k``, whatever the length). The fused stencil's all-liquid kernel
+    uses it factored: ``f_p = k sum_s d_s``, ``U = (k/2) sum r^2``."""
+    return k, 0.5 * k * r2
 
 
 @nb.njit(parallel=True, cache=True)
@@ -28,20 +34,10 @@ def liquid_springs_kernel(pos, box, bonds, k, fbuf, ebuf, vbuf, want_virial):
         for b in range(lo, hi):
             i = bonds[b, 0]
             j = bonds[b, 1]
-            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            dz = pos[j, 2] - pos[i, 2]
-            e += 0.5 * k * (dx * dx + dy * dy + dz * dz)
-            fx, fy, fz = -k * dx, -k * dy, -k * dz
-            fbuf[c, j, 0] += fx
-            fbuf[c, j, 1] += fy
-            fbuf[c, j, 2] += fz
-            fbuf[c, i, 0] -= fx
-            fbuf[c, i, 1] -= fy
-            fbuf[c, i, 2] -= fz
-            if want_virial:
-                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
-                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+            s, en = liquid_bond(dx * dx + dy * dy + dz * dz, k)
+            e += en
+            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
 
 
@@ -64,6 +60,28 @@ class LiquidSprings(Term):
         self.surface_tension = float(surface_tension)
         self.k = self.surface_tension / SQRT3
 
+    @classmethod
+    def decide(cls, scene):
+        on = scene.has_liquid
+        return Decision(on, "the bath's surface tension" if on else "no liquid particle")
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.lattice.liquid_bonds, 1.0)
+
+    @staticmethod
+    def bound(k: float) -> float:
+        return 6.0 * k  # six springs per particle
+
+    @classmethod
+    def omega2_of(cls, params):
+        return cls.bound(1.0 / SQRT3)
+
+    @classmethod
+    def lammps(cls, scene):
+        return LammpsPart("bond_style harmonic (type 2)", {"K": 0.5 / SQRT3, "r0": 0.0},
+                          "(ebond-c_estretch)")
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
             return 0.0
@@ -72,7 +90,10 @@ class LiquidSprings(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        return 6.0 * self.k if len(self.bonds) else 0.0
+        return self.bound(self.k) if len(self.bonds) else 0.0
+
+    def hessian_blocks(self, pos, box, H):
+        bond_hessian(H, pos, box, self.bonds, self.k, 0.0, 0.0)  # zero rest length: k I
 
     def params(self):
         return {"surface_tension": self.surface_tension, "k": self.k, "n_bonds": len(self.bonds)}

@@ -11,10 +11,23 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
-from .base import Term, virial_args
+from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
+from .base import Decision, LammpsPart, Term, virial_args
 
-SQRT3 = float(np.sqrt(3.0))
+#: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
+#: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
+#: and a preconditioner built on the unstressed start would leave the out-of-plane direction
+#: far too light)
+TRANSVERSE_FLOOR = 1.0 / SQRT3
+
+
+@nb.njit(inline="always", cache=True)
+def stretch_bond(r2, inv_r, k, r0):
+    """One bond ``k/2 (r - r0)^2`` from ``r^2`` and ``1/r``: (``c``, energy) with the force on
+    the bond's first end ``c d`` (``d`` = second end minus first, ``c = k (r - r0) / r``).
+    Shared by :func:`stretch_kernel` and the fused stencil."""
+    dr = r2 * inv_r - r0
+    return k - k * r0 * inv_r, 0.5 * k * dr * dr
 
 
 @nb.njit(parallel=True, cache=True, fastmath=False)
@@ -30,24 +43,11 @@ def stretch_kernel(pos, box, bonds, k, r0, fbuf, ebuf, vbuf, want_virial):
         for b in range(lo, hi):
             i = bonds[b, 0]
             j = bonds[b, 1]
-            dx = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            dy = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            dz = pos[j, 2] - pos[i, 2]
-            r = np.sqrt(dx * dx + dy * dy + dz * dz)
-            dr = r - r0
-            e += 0.5 * k * dr * dr
-            # force on j along -d/r * k dr; on i the opposite
-            s = -k * dr / r
-            fx, fy, fz = s * dx, s * dy, s * dz
-            fbuf[c, j, 0] += fx
-            fbuf[c, j, 1] += fy
-            fbuf[c, j, 2] += fz
-            fbuf[c, i, 0] -= fx
-            fbuf[c, i, 1] -= fy
-            fbuf[c, i, 2] -= fz
-            if want_virial:
-                add_virial(vbuf, c, i, 0.5, dx, dy, dz, fx, fy, fz)
-                add_virial(vbuf, c, j, 0.5, dx, dy, dz, fx, fy, fz)
+            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+            r2 = dx * dx + dy * dy + dz * dz
+            s, en = stretch_bond(r2, 1.0 / np.sqrt(r2), k, r0)
+            e += en
+            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
 
 
@@ -70,8 +70,39 @@ class Stretch(Term):
     def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length: float = 1.0):
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
         self.youngs_2d = float(youngs_2d)
-        self.k = SQRT3 / 2.0 * self.youngs_2d
+        self.k = self.spring_constant(self.youngs_2d)
         self.rest_length = float(rest_length)
+
+    @classmethod
+    def decide(cls, scene):
+        on = scene.has_sheet
+        return Decision(on, "the film's in-plane elasticity" if on else "no sheet particle")
+
+    @classmethod
+    def build(cls, scene):
+        return cls(scene.lattice.sheet_bonds, scene.youngs_2d)
+
+    @staticmethod
+    def spring_constant(youngs_2d: float) -> float:
+        """``k = (sqrt(3)/2) Y`` of one bond (reduced)."""
+        return SQRT3 / 2.0 * youngs_2d
+
+    @staticmethod
+    def bound(k: float) -> float:
+        # six springs per particle: omega_max^2 <= 6 k / m (DESIGN; the exact lattice maximum
+        # is 4.5 k/m at the zone corner, so this carries a 1.33 margin)
+        return 6.0 * k
+
+    @classmethod
+    def omega2_of(cls, params):
+        return cls.bound(cls.spring_constant(params.youngs_2d))
+
+    @classmethod
+    def lammps(cls, scene):
+        # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2
+        return LammpsPart("bond_style harmonic (type 1)",
+                          {"K": 0.5 * cls.spring_constant(scene.youngs_2d), "r0": 1.0},
+                          "c_estretch")
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
@@ -81,9 +112,10 @@ class Stretch(Term):
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        # six springs per particle: omega_max^2 <= 6 k / m (DESIGN; the exact lattice maximum
-        # is 4.5 k/m at the zone corner, so this carries a 1.33 margin)
-        return 6.0 * self.k if len(self.bonds) else 0.0
+        return self.bound(self.k) if len(self.bonds) else 0.0
+
+    def hessian_blocks(self, pos, box, H):
+        bond_hessian(H, pos, box, self.bonds, self.k, self.rest_length, TRANSVERSE_FLOOR)
 
     def params(self):
         return {"youngs_2d": self.youngs_2d, "k": self.k, "rest_length": self.rest_length,
