@@ -185,6 +185,7 @@ class Film:
     thickness: float  #: thickness t [m]
     youngs_modulus: float  #: Young's modulus E [Pa]
     poisson_ratio: float = 1.0 / 3.0  #: enters only B; the lattice's own is 1/3
+    model: str = "lattice"  #: "lattice" (Seung-Nelson bonds) | "tension_field" (relaxed StVK)
 
 
 @dataclass(frozen=True)
@@ -194,6 +195,8 @@ class Liquid:
     surface_tension: float  #: gamma [N/m]
     density: float  #: rho [kg/m^3]
     gravity: float = 9.81  #: g [m/s^2]
+    model: str = "springs"  #: "springs" (the paper's) | "area" (gamma x triangle area)
+    area_regularization: float = 0.02  #: kappa of the area liquid's shape regulariser [-]
 
 
 @dataclass(frozen=True)
@@ -500,12 +503,19 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
             "Poisson ratio", lo=-1.0, hi=0.5,
             range_text="a Poisson ratio in (-1, 0.5)",
             hint="an isotropic elastic solid has -1 < nu < 1/2"),
+        "model": _choice("lattice", "tension_field"),
     },
     "liquid": {
         "surface_tension": _number("surface tension in N/m", lo=0),
         "density": _number("density in kg/m^3", lo=0),
         "gravity": _number("acceleration in m/s^2", lo=0,
                            hint='to run without gravity set physics.gravity = "off" instead'),
+        "model": _choice("springs", "area"),
+        "area_regularization": _number(
+            "dimensionless shape-regulariser strength kappa", lo=0, hi=1.0, hi_open=False,
+            range_text="a number in (0, 1]",
+            hint="kappa = 0 leaves the area liquid's mesh free to collapse; kappa ~ 1 "
+                 "shears like the springs (docs/CONFIG.md)"),
     },
     "domain": {
         "half_width": _number(_LEN, lo=0),

@@ -138,6 +138,20 @@ def _refuse_tilted(cfg, scene) -> None:
                           problem="stock LAMMPS has no tilted-triangle gravity", hint=hint)
 
 
+def _refuse_models(cfg, scene) -> None:
+    """terms branch (issue 12): the film/liquid models stock LAMMPS lacks refuse the export,
+    each with its term's one-line reason (LammpsRefusal), as a ConfigError naming the key."""
+    from .forces import TERMS, LammpsRefusal
+
+    for name in ("tension_field", "area_liquid"):
+        if scene.decisions[name].on:
+            try:
+                TERMS[name].lammps(scene)
+            except LammpsRefusal as r:
+                raise ConfigError(r.key, r.value, r.expected, source=cfg.source,
+                                  problem=r.reason) from None
+
+
 class _Omega:
     """Stand-in for a System in :meth:`Scene.time_step` (only ``omega_max`` is used), so
     exporting a large scene does not allocate force buffers."""
@@ -169,6 +183,7 @@ def build_model(config, positions=None) -> LammpsModel:
     cfg = load_config(config) if isinstance(config, (str, os.PathLike)) else config
     scene = Scene.from_config(cfg)
     _refuse_tilted(cfg, scene)
+    _refuse_models(cfg, scene)  # terms branch (issue 12)
     lat = scene.lattice
     terms = [t for t in scene.active if t != "tilted_gravity"]
     phy, ig, pr = cfg.physics, cfg.integrator, cfg.protocol

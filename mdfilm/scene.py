@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .forces import (Bending, Contact, GravityLinear, Indenter, LiquidSprings, Stretch,
-                     TiltedGravity)
+from .forces import (AreaLiquid, Bending, Contact, GravityLinear, Indenter, LiquidSprings,
+                     Stretch, TensionField, TiltedGravity)
 from .lattice import Lattice, lattice_for_domain
 from .system import System
 from .units import ReducedUnits
@@ -118,11 +118,21 @@ class Scene:
         has_liquid = self.lattice.n_sheet < self.lattice.n
         d["stretch"] = Decision(has_sheet, "the film's in-plane elasticity" if has_sheet
                                 else "no sheet particle")
+        # --- terms branch (issue 12): the film and liquid models --------------------------
+        d["tension_field"] = TensionField.decide(self)
+        if d["tension_field"].on:
+            d["stretch"] = Decision(False, "film.model = 'tension_field' replaces the bonds")
+        # --- end terms branch --------------------------------------------------------------
         d["bending"] = _forced(phy.bending, "bending") or (
             Decision(True, f"B = {B:.3g} J > 0") if B > 0 and has_sheet
             else Decision(False, "B = 0"))
         d["liquid_springs"] = Decision(has_liquid, "the bath's surface tension" if has_liquid
                                        else "no liquid particle")
+        # --- terms branch (issue 12) --------------------------------------------------------
+        d["area_liquid"] = AreaLiquid.decide(self)
+        if d["area_liquid"].on:
+            d["liquid_springs"] = Decision(False, "liquid.model = 'area' replaces the springs")
+        # --- end terms branch --------------------------------------------------------------
         slope = AIRY_SLOPE * depth / lcurv
         g = phy.gravity
         if g == "auto":
@@ -187,6 +197,9 @@ class Scene:
             elif name == "contact":
                 terms.append(Contact(sheet, lat.sheet_bonds, lat.box, phy.contact_strength,
                                      phy.contact_cutoff, phy.contact_skin, n_particles=lat.n))
+            elif name in ("tension_field", "area_liquid"):  # terms branch (issue 12)
+                terms.append({"tension_field": TensionField,
+                              "area_liquid": AreaLiquid}[name].build(self))
             elif name == "indenter":
                 terms.append(Indenter(self.indenter_radius, self.indenter_stiffness, depth=0.0,
                                       max_force=self.max_force))

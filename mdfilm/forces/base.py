@@ -12,6 +12,18 @@ from typing import ClassVar
 import numpy as np
 
 
+class LammpsRefusal(Exception):
+    """Stock LAMMPS cannot run this term (``reason``: one line). Minimal stand-in for the
+    "shape" branch's class of the same name and signature (terms branch; replace on merge)."""
+
+    def __init__(self, reason: str, key: str | None = None, value=None,
+                 expected: str = "a scene without this term for a LAMMPS export",
+                 hint: str | None = None):
+        super().__init__(reason)
+        self.reason = reason
+        self.key, self.value, self.expected, self.hint = key, value, expected, hint
+
+
 class Term:
     """Base class of the force terms.
 

@@ -1,0 +1,305 @@
+"""The liquid surface as a true area: ``U = gamma sum_T w_T A_T`` (``[liquid] model = "area"``).
+
+``A_T`` is the 3-D area of triangle ``T``; the sum runs over every triangle with a liquid
+vertex. A liquid's surface energy is gamma times its area whatever the mesh does, so unlike the
+zero-rest-length springs (:mod:`mdfilm.forces.liquid_springs`) it has no shear modulus and pulls
+a hole of radius ``W`` open with ``2 pi gamma W`` however far the edge has retracted.
+
+Weights, derived so that the flat lattice feels exactly the springs' forces, particle by
+particle (``tests/test_new_terms.py`` checks it to 1e-12). On an equilateral triangle the area
+gradient equals that of its three edges' half-springs vertex by vertex (both are
+``(gamma a / 2)`` towards the opposite edge). So a triangle whose three edges are all liquid
+bonds — no sheet vertex, *or one* — has ``w = 1``. A triangle with two sheet vertices has only
+two liquid edges: the springs are its area *minus the half-spring of its sheet edge*, which
+at the reference pulls the two sheet vertices together with ``k a / 2 = gamma a / (2 sqrt3)``;
+so it has ``w = 1`` and a line tension ``-tau |r_01|``, ``tau = gamma a / (2 sqrt3)``, on its
+sheet edge (an expansive, length-only term on the nearly inextensible perimeter: it moves the
+effective edge, it adds no shear). The plain "share of liquid bonds" weighting (1, 1, 2/3 for
+0, 1, 2 sheet vertices, no line term) has the springs' *mean* tension (virial trace) but pulls a
+straight edge with only ``5/6 gamma`` and pushes the first liquid row off the film with
+``gamma a / 6``: :meth:`AreaLiquid.triangle_weights` offers both, the first is the default.
+
+Mesh regularisation. The area is stationary under any tangential motion of a flat mesh, so the
+liquid nodes would drift freely and triangles could collapse. A conservative, scale-free shape
+energy holds them:
+
+    ``U_reg = kappa gamma A_ref (S / (4 sqrt3 A) - 1)``,  ``S = |e_1|^2 + |e_2|^2 + |e_3|^2``,
+
+zero for an equilateral triangle of any size and orientation, positive otherwise, growing as
+``1/A`` as a triangle degenerates. Its gradient vanishes at every equilateral triangle, so the
+flat lattice's tension is exactly the area's (no tension into the sheet), and a dilated or
+conformally mapped liquid mesh costs nothing; it resists only shear of the mesh (it is the
+springs' Dirichlet energy minus the area, divided by the area: a springs share without its
+tension). What it does cost — an extra edge pull ``~kappa x`` and a small change of shapes — is
+measured in docs/CONFIG.md ("liquid.model").
+
+Positions in ``a``, energies in ``gamma a^2`` (reduced units, :mod:`mdfilm.units`).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import LammpsRefusal, Term, virial_args
+
+SQRT3 = float(np.sqrt(3.0))
+#: Reference (equilateral, a = 1) triangle area
+A_REF = SQRT3 / 4.0
+#: Line tension that makes a two-sheet-vertex triangle's area match its two half-springs
+EDGE_LINE_TENSION = 1.0 / (2.0 * SQRT3)
+#: Default shape-regulariser strength kappa (see docs/CONFIG.md for the measurements)
+DEFAULT_REGULARIZATION = 0.02
+
+
+@nb.njit(parallel=True, cache=True)
+def area_liquid_kernel(pos, box, tris, weight, line_tension, kappa, fbuf, ebuf, vbuf,
+                       want_virial):
+    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - tau_T |r_1 - r_0|]`` (gamma = 1).
+
+    ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
+    """
+    nchunk = fbuf.shape[0]
+    nt = tris.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    third = 1.0 / 3.0
+    a_ref = np.sqrt(3.0) / 4.0
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, nt)
+        e = 0.0
+        for t in range(lo, hi):
+            p0 = tris[t, 0]
+            p1 = tris[t, 1]
+            p2 = tris[t, 2]
+            ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)  # e01
+            ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
+            az = pos[p1, 2] - pos[p0, 2]
+            bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)  # e02
+            by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
+            bz = pos[p2, 2] - pos[p0, 2]
+            cx, cy, cz = bx - ax, by - ay, bz - az  # e12
+            mx = ay * bz - az * by
+            my = az * bx - ax * bz
+            mz = ax * by - ay * bx
+            mm = np.sqrt(mx * mx + my * my + mz * mz)
+            A = 0.5 * mm
+            nx, ny, nz = mx / mm, my / mm, mz / mm
+            S = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy \
+                + cz * cz
+            w = weight[t]
+            iA = 1.0 / A
+            e += w * A + kappa * (S * iA / 16.0 - a_ref)
+            # dU/dA and dU/dS: U = w A + kappa S / (16 A)
+            uA = w - kappa * S * iA * iA / 16.0
+            uS = kappa * iA / 16.0
+            # dA/dr0 = n x e12 / 2, dA/dr1 = -n x e02 / 2, dA/dr2 = n x e01 / 2
+            g0x = 0.5 * (ny * cz - nz * cy)
+            g0y = 0.5 * (nz * cx - nx * cz)
+            g0z = 0.5 * (nx * cy - ny * cx)
+            g1x = -0.5 * (ny * bz - nz * by)
+            g1y = -0.5 * (nz * bx - nx * bz)
+            g1z = -0.5 * (nx * by - ny * bx)
+            g2x = 0.5 * (ny * az - nz * ay)
+            g2y = 0.5 * (nz * ax - nx * az)
+            g2z = 0.5 * (nx * ay - ny * ax)
+            # dS/dr0 = -2 (e01 + e02), dS/dr1 = 2 (e01 - e12), dS/dr2 = 2 (e12 + e02)
+            f1x = -(uA * g1x + uS * 2.0 * (ax - cx))
+            f1y = -(uA * g1y + uS * 2.0 * (ay - cy))
+            f1z = -(uA * g1z + uS * 2.0 * (az - cz))
+            f2x = -(uA * g2x + uS * 2.0 * (cx + bx))
+            f2y = -(uA * g2y + uS * 2.0 * (cy + by))
+            f2z = -(uA * g2z + uS * 2.0 * (cz + bz))
+            f0x = -(uA * g0x - uS * 2.0 * (ax + bx))
+            f0y = -(uA * g0y - uS * 2.0 * (ay + by))
+            f0z = -(uA * g0z - uS * 2.0 * (az + bz))
+            tau = line_tension[t]
+            if tau != 0.0:
+                # -tau |e01| on the sheet edge 0-1: pushes its ends apart
+                la = np.sqrt(ax * ax + ay * ay + az * az)
+                e -= tau * la
+                s = tau / la
+                f1x += s * ax
+                f1y += s * ay
+                f1z += s * az
+                f0x -= s * ax
+                f0y -= s * ay
+                f0z -= s * az
+            fbuf[c, p0, 0] += f0x
+            fbuf[c, p0, 1] += f0y
+            fbuf[c, p0, 2] += f0z
+            fbuf[c, p1, 0] += f1x
+            fbuf[c, p1, 1] += f1y
+            fbuf[c, p1, 2] += f1z
+            fbuf[c, p2, 0] += f2x
+            fbuf[c, p2, 1] += f2y
+            fbuf[c, p2, 2] += f2z
+            if want_virial:
+                # internal: W = e01 f1 + e02 f2 (relative to vertex 0), a third to each vertex
+                for p in (p0, p1, p2):
+                    add_virial(vbuf, c, p, third, ax, ay, az, f1x, f1y, f1z)
+                    add_virial(vbuf, c, p, third, bx, by, bz, f2x, f2y, f2z)
+        ebuf[c] = e
+
+
+@nb.njit(cache=True)
+def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
+    """Positive diagonal blocks: the area's exact ``w |b|^2/(4A) n n`` (b the opposite edge)
+    plus the regulariser's leading ``kappa / (4 A) I``; the line term's small negative
+    transverse stiffness is left out (a preconditioner must stay positive definite)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for t in range(tris.shape[0]):
+        p0 = tris[t, 0]
+        p1 = tris[t, 1]
+        p2 = tris[t, 2]
+        ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)
+        ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
+        az = pos[p1, 2] - pos[p0, 2]
+        bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)
+        by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
+        bz = pos[p2, 2] - pos[p0, 2]
+        mx = ay * bz - az * by
+        my = az * bx - ax * bz
+        mz = ax * by - ay * bx
+        mm = np.sqrt(mx * mx + my * my + mz * mz)
+        A = 0.5 * mm
+        n = (mx / mm, my / mm, mz / mm)
+        opp = ((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2,
+               bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az)
+        verts = (p0, p1, p2)
+        for v in range(3):
+            p = verts[v]
+            k = weight[t] * opp[v] / (4.0 * A)
+            for i in range(3):
+                H[p, i, i] += kappa / (4.0 * A)
+                for j in range(3):
+                    H[p, i, j] += k * n[i] * n[j]
+
+
+class AreaLiquid(Term):
+    """The liquid surface's area energy with a shape regulariser.
+
+    Parameters
+    ----------
+    triangles : (nt, 3) int64
+        Every triangle with a liquid vertex, counter-clockwise, rotated so that a triangle
+        with two sheet vertices lists them first (see :meth:`from_lattice`).
+    weight : (nt,) float64
+        ``w_T`` (units of gamma).
+    line_tension : (nt,) float64
+        ``tau_T`` on edge 0-1 (gamma a); 0 except on two-sheet-vertex triangles.
+    regularization : float
+        ``kappa`` (dimensionless, in units of ``gamma A_ref``).
+    surface_tension : float
+        gamma (1 in reduced units); scales ``weight``, ``line_tension`` and ``kappa``.
+    """
+
+    name = "area_liquid"
+    internal = True
+
+    def __init__(self, triangles, weight, line_tension, regularization=DEFAULT_REGULARIZATION,
+                 surface_tension: float = 1.0):
+        self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
+        self.surface_tension = float(surface_tension)
+        self.weight = np.ascontiguousarray(weight, dtype=np.float64) * self.surface_tension
+        self.line_tension = (np.ascontiguousarray(line_tension, dtype=np.float64)
+                             * self.surface_tension)
+        self.regularization = float(regularization)
+        self.kappa = self.regularization * self.surface_tension
+
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def triangle_weights(lattice, weighting: str = "springs_match"):
+        """(triangles, weight, line_tension) for a lattice.
+
+        ``"springs_match"`` (default): ``w = 1`` on every triangle with a liquid vertex, line
+        tension ``gamma a/(2 sqrt3)`` on the sheet edge of two-sheet-vertex triangles: the flat
+        lattice's forces equal the springs', particle by particle. ``"bond_share"``: ``w`` = the
+        triangle's share of liquid bonds (1, 1, 2/3 for 0, 1, 2 sheet vertices), no line term
+        (same mean tension only; kept for comparison).
+        """
+        tris = np.asarray(lattice.triangles, np.int64)
+        sheet = np.asarray(lattice.is_sheet, bool)
+        ns = sheet[tris].sum(axis=1)
+        keep = ns < 3
+        tris, ns = tris[keep].copy(), ns[keep]
+        # rotate two-sheet triangles (cyclically: orientation kept) so the sheet edge is 0-1
+        two = np.flatnonzero(ns == 2)
+        liq = np.argmin(sheet[tris[two]], axis=1)  # position of the liquid vertex
+        shift = (liq + 1) % 3  # roll left by this many to put it last
+        for sh in (1, 2):
+            rows = two[shift == sh]
+            tris[rows] = np.roll(tris[rows], -sh, axis=1)
+        assert not sheet[tris[two, 2]].any()
+        if weighting == "springs_match":
+            w = np.ones(len(tris))
+            tau = np.where(ns == 2, EDGE_LINE_TENSION, 0.0)
+        elif weighting == "bond_share":
+            w = np.where(ns == 2, 2.0 / 3.0, 1.0)
+            tau = np.zeros(len(tris))
+        else:
+            raise ValueError(f"weighting {weighting!r}: expected 'springs_match' or 'bond_share'")
+        return tris, w, tau
+
+    @classmethod
+    def from_lattice(cls, lattice, regularization=DEFAULT_REGULARIZATION,
+                     weighting: str = "springs_match", surface_tension: float = 1.0):
+        tris, w, tau = cls.triangle_weights(lattice, weighting)
+        return cls(tris, w, tau, regularization, surface_tension)
+
+    @classmethod
+    def decide(cls, scene):
+        from ..scene import Decision
+
+        has_liquid = scene.lattice.n_sheet < scene.lattice.n
+        model = scene.config.liquid.model
+        if not has_liquid:
+            return Decision(False, "no liquid particle")
+        if model != "area":
+            return Decision(False, f"liquid.model = {model!r}: the springs carry the bath")
+        return Decision(True, (
+            "liquid.model = 'area': the bath's surface energy is gamma x its area (no shear "
+            f"modulus); shape regulariser kappa = {scene.config.liquid.area_regularization:g}"))
+
+    @classmethod
+    def build(cls, scene):
+        return cls.from_lattice(scene.lattice, scene.config.liquid.area_regularization)
+
+    @classmethod
+    def lammps(cls, scene=None):
+        raise LammpsRefusal("stock LAMMPS has no triangle-area surface energy "
+                            "(liquid.model = 'area'); export with liquid.model = 'springs'",
+                            key="liquid.model", value="area",
+                            expected='"springs" for a LAMMPS export')
+
+    # ------------------------------------------------------------------ numbers
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.triangles) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        area_liquid_kernel(pos, box, self.triangles, self.weight, self.line_tension, self.kappa,
+                           fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def hessian_blocks(self, pos, box, H):
+        _area_hessian_blocks(pos, box, self.triangles, self.weight, self.kappa, H)
+
+    def omega2_bound(self):
+        """Gershgorin on the equilateral reference: per vertex the area's out-of-plane block is
+        ``gamma/sqrt3`` per triangle, as the springs' ``k`` per bond, and its in-plane coupling
+        is of the same size; with six triangles per particle, three vertices each, the springs'
+        ``6 k`` bound with a factor 2 for triangles sheared or compressed to half their
+        equilateral area (the stiffness scales as ``|b|^2/A``) and the regulariser's
+        ``~kappa/A``."""
+        if len(self.triangles) == 0:
+            return 0.0
+        k = self.surface_tension / SQRT3
+        return 2.0 * (6.0 * k * float(self.weight.max()) / self.surface_tension
+                      + 6.0 * self.kappa / A_REF)
+
+    def params(self):
+        return {"surface_tension": self.surface_tension, "regularization": self.regularization,
+                "n_triangles": len(self.triangles),
+                "n_edge_triangles": int((self.line_tension != 0).sum())}
