@@ -196,7 +196,7 @@ class Liquid:
     density: float  #: rho [kg/m^3]
     gravity: float = 9.81  #: g [m/s^2]
     model: str = "springs"  #: "springs" (the paper's) | "area" (gamma x triangle area)
-    area_regularization: float = 0.02  #: kappa of the area liquid's shape regulariser [-]
+    area_regularization: float = 0.01  #: kappa of the area liquid's shape regulariser [-]
 
 
 @dataclass(frozen=True)

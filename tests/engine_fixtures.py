@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mdfilm.forces import (Bending, Contact, GravityLinear, Indenter, LiquidSprings, Stretch,
-                           TiltedGravity)
+from mdfilm.forces import (AreaLiquid, Bending, Contact, GravityLinear, Indenter, LiquidSprings,
+                           Stretch, TensionField, TiltedGravity)
 from mdfilm.lattice import build_lattice
 from mdfilm.system import System
 
@@ -22,6 +22,10 @@ def all_terms(lat, youngs=50.0, bending=2.0, rho_g=0.1, contact_strength=10.0,
         Contact(sheet, lat.sheet_bonds, lat.box, contact_strength, contact_cutoff, 0.3,
                 n_particles=lat.n),
         Indenter(indenter_radius, indenter_stiffness, depth=indenter_depth),
+        # the continuum-limit models (issue 12): alternatives to stretch / liquid_springs,
+        # listed together here so that every term's FD check runs on the same hard scene
+        TensionField.from_lattice(lat, youngs),
+        AreaLiquid.from_lattice(lat, 0.05),
     ]
 
 

@@ -23,6 +23,14 @@ the continuum prediction ``pull = 2 pi gamma R [1 + x (L^2 + R^2)/(L^2 - R^2)]``
 and larger in a small box. The periodic box of a run is not a held rim, so the lattice number is
 the one to quote.
 
+``liquid="area"`` measures the same on the area liquid (:mod:`mdfilm.forces.area_liquid`): its
+energy is not quadratic, so each retraction is a minimisation over the free particles' xy
+(L-BFGS from the springs' harmonic map), and the pull is the generalised force on the disc,
+``-dU/dW = (1/R) sum_sheet f_i . (X_i - c)`` (exact at a minimum: the free particles' forces
+vanish there, so no finite difference is needed). Its area part pulls with exactly
+``gamma x`` the liquid polygon's perimeter whatever the mesh; what remains is the shape
+regulariser's ``~kappa x``.
+
 All lengths in ``a`` and forces in ``gamma a`` (reduced units, :mod:`mdfilm.units`).
 """
 from __future__ import annotations
@@ -63,9 +71,11 @@ def edge_pull_annulus(x, R: float, L: float):
     return 2.0 * np.pi * R * (1.0 + x * (L * L + R * R) / (L * L - R * R))
 
 
-def edge_pull(lattice, retractions=(0.0, 0.05, 0.1, 0.2, 0.3), h: float = 1e-3) -> EdgePull:
-    """Measure the liquid network's pull on the film edge at each retraction ``x`` (see the
-    module docstring).
+def edge_pull(lattice, retractions=(0.0, 0.05, 0.1, 0.2, 0.3), h: float = 1e-3,
+              liquid: str = "springs", regularization: float | None = None,
+              weighting: str = "springs_match", gtol: float = 1e-9) -> EdgePull:
+    """Measure the liquid's pull on the film edge at each retraction ``x`` (see the module
+    docstring).
 
     Parameters
     ----------
@@ -74,8 +84,17 @@ def edge_pull(lattice, retractions=(0.0, 0.05, 0.1, 0.2, 0.3), h: float = 1e-3) 
     retractions : sequence of float
         ``x = 1 - W/R`` values in [0, 0.9].
     h : float
-        Step of the central difference in ``x``.
+        Step of the central difference in ``x`` (springs).
+    liquid : "springs" | "area"
+        The liquid model (``[liquid] model``); the springs are the default.
+    regularization, weighting :
+        The area liquid's ``kappa`` (default: its config default) and triangle weighting
+        (:meth:`mdfilm.forces.area_liquid.AreaLiquid.triangle_weights`).
+    gtol : float
+        Area liquid: the minimiser's tolerance on the largest free-particle force (gamma a).
     """
+    if liquid not in ("springs", "area"):
+        raise ValueError(f"liquid {liquid!r}: expected 'springs' or 'area'")
     X = np.asarray(lattice.positions, float)[:, :2]
     box = np.asarray(lattice.box, float)
     bonds = np.asarray(lattice.liquid_bonds, np.int64)
@@ -105,7 +124,55 @@ def edge_pull(lattice, retractions=(0.0, 0.05, 0.1, 0.2, 0.3), h: float = 1e-3) 
             e += float(np.dot(r + Df @ u_f, r + Df @ u_f))
         return 0.5 * k * e
 
+    def harmonic(x: float) -> np.ndarray:
+        # the springs' minimiser: all positions (N, 2) for retraction x
+        out = X.copy()
+        u_c = -x * (X[fixed] - centre)
+        out[fixed] += u_c
+        for c in range(2):
+            r = Dc @ u_c[:, c]
+            out[free, c] += -lu.solve(Df.T @ r)
+        return out
+
     R = float(np.sqrt(sheet.sum() * lattice.area_per_particle / np.pi))
     xs = np.asarray(retractions, float)
-    pull = np.array([(energy(x + h) - energy(x - h)) / (2 * h) / R for x in xs])
+    if liquid == "springs":
+        pull = np.array([(energy(x + h) - energy(x - h)) / (2 * h) / R for x in xs])
+    else:
+        pull = np.array([_area_pull(lattice, harmonic(x), x, free, fixed, centre, R,
+                                    regularization, weighting, gtol) for x in xs])
     return EdgePull(retraction=xs, pull=pull, radius=R, box=(float(box[0]), float(box[1])))
+
+
+def _area_pull(lattice, start, x, free, fixed, centre, R, regularization, weighting,
+               gtol) -> float:
+    """The area liquid's pull at retraction x: minimise over the free particles' xy from
+    ``start`` (N, 2), then ``(1/R) sum_sheet f_i . (X_i - c)``."""
+    from scipy.optimize import minimize
+
+    from ..forces.area_liquid import DEFAULT_REGULARIZATION, AreaLiquid
+
+    kappa = DEFAULT_REGULARIZATION if regularization is None else float(regularization)
+    term = AreaLiquid.from_lattice(lattice, kappa, weighting)
+    box = np.asarray(lattice.box, float)
+    n = len(start)
+    pos = np.zeros((n, 3))
+    pos[:, :2] = start
+    fbuf = np.zeros((1, n, 3))
+    ebuf = np.zeros(1)
+
+    def fun(q):
+        pos[free, :2] = q.reshape(-1, 2)
+        fbuf[:] = 0.0
+        e = term.compute(pos, box, fbuf, ebuf)
+        return e, -fbuf[0, free, :2].ravel()
+
+    res = minimize(fun, start[free].ravel(), jac=True, method="L-BFGS-B",
+                   options={"maxiter": 50000, "maxcor": 30, "gtol": gtol, "ftol": 1e-15})
+    fun(res.x)
+    fmax = float(np.abs(fbuf[0, free, :2]).max())
+    if fmax > 1e4 * gtol:  # the energy's rounding (~1e-16 |U|) stops L-BFGS near 1e-7
+        raise RuntimeError(f"edge_pull(area): x = {x}: minimiser stopped at max force "
+                           f"{fmax:.2e} ({res.message})")
+    X0 = np.asarray(lattice.positions, float)[fixed, :2] - centre
+    return float(np.sum(fbuf[0, fixed, :2] * X0)) / R

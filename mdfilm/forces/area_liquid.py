@@ -10,14 +10,18 @@ particle (``tests/test_new_terms.py`` checks it to 1e-12). On an equilateral tri
 gradient equals that of its three edges' half-springs vertex by vertex (both are
 ``(gamma a / 2)`` towards the opposite edge). So a triangle whose three edges are all liquid
 bonds — no sheet vertex, *or one* — has ``w = 1``. A triangle with two sheet vertices has only
-two liquid edges: the springs are its area *minus the half-spring of its sheet edge*, which
-at the reference pulls the two sheet vertices together with ``k a / 2 = gamma a / (2 sqrt3)``;
-so it has ``w = 1`` and a line tension ``-tau |r_01|``, ``tau = gamma a / (2 sqrt3)``, on its
-sheet edge (an expansive, length-only term on the nearly inextensible perimeter: it moves the
-effective edge, it adds no shear). The plain "share of liquid bonds" weighting (1, 1, 2/3 for
-0, 1, 2 sheet vertices, no line term) has the springs' *mean* tension (virial trace) but pulls a
-straight edge with only ``5/6 gamma`` and pushes the first liquid row off the film with
-``gamma a / 6``: :meth:`AreaLiquid.triangle_weights` offers both, the first is the default.
+two liquid edges: its share of liquid bonds is 2/3, and its springs are its area *minus the
+half-spring of its sheet edge* ``(k/4) |r_01|^2``, ``k = gamma/sqrt3``. So its energy is
+
+    ``gamma [A_T - (sqrt3/12) |r_01|^2] = gamma [A_T - A_eq(r_01) / 3]``,
+
+the area less the sheet bond's third measured on the sheet bond itself (``A_eq(r)`` the
+equilateral triangle on ``r``): 2/3 of the area on the flat lattice, exactly the springs' forces
+there, and a pure area term under dilation (the removed third scales as an area; the
+nearly inextensible perimeter barely changes it). The plain weighting ``w = 2/3`` on the
+triangle's own area has the springs' *mean* tension (virial trace) only: it pulls a straight
+edge with ``5/6 gamma`` and pushes the first liquid row off the film with ``gamma a / 6``.
+:meth:`AreaLiquid.triangle_weights` offers both; the first is the default.
 
 Mesh regularisation. The area is stationary under any tangential motion of a flat mesh, so the
 liquid nodes would drift freely and triangles could collapse. A conservative, scale-free shape
@@ -47,16 +51,17 @@ from .base import LammpsRefusal, Term, virial_args
 SQRT3 = float(np.sqrt(3.0))
 #: Reference (equilateral, a = 1) triangle area
 A_REF = SQRT3 / 4.0
-#: Line tension that makes a two-sheet-vertex triangle's area match its two half-springs
-EDGE_LINE_TENSION = 1.0 / (2.0 * SQRT3)
+#: ``beta`` of ``-beta |r_01|^2``: the sheet edge's third of an equilateral triangle, sqrt3/12
+EDGE_SHARE = SQRT3 / 12.0
 #: Default shape-regulariser strength kappa (see docs/CONFIG.md for the measurements)
-DEFAULT_REGULARIZATION = 0.02
+DEFAULT_REGULARIZATION = 0.01
 
 
 @nb.njit(parallel=True, cache=True)
-def area_liquid_kernel(pos, box, tris, weight, line_tension, kappa, fbuf, ebuf, vbuf,
+def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
                        want_virial):
-    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - tau_T |r_1 - r_0|]`` (gamma = 1).
+    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
+    (gamma = 1).
 
     ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
     """
@@ -114,12 +119,11 @@ def area_liquid_kernel(pos, box, tris, weight, line_tension, kappa, fbuf, ebuf, 
             f0x = -(uA * g0x - uS * 2.0 * (ax + bx))
             f0y = -(uA * g0y - uS * 2.0 * (ay + by))
             f0z = -(uA * g0z - uS * 2.0 * (az + bz))
-            tau = line_tension[t]
-            if tau != 0.0:
-                # -tau |e01| on the sheet edge 0-1: pushes its ends apart
-                la = np.sqrt(ax * ax + ay * ay + az * az)
-                e -= tau * la
-                s = tau / la
+            beta = edge_share[t]
+            if beta != 0.0:
+                # -beta |e01|^2: the sheet edge's third, measured on the sheet edge 0-1
+                e -= beta * (ax * ax + ay * ay + az * az)
+                s = 2.0 * beta
                 f1x += s * ax
                 f1y += s * ay
                 f1z += s * az
@@ -146,8 +150,8 @@ def area_liquid_kernel(pos, box, tris, weight, line_tension, kappa, fbuf, ebuf, 
 @nb.njit(cache=True)
 def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
     """Positive diagonal blocks: the area's exact ``w |b|^2/(4A) n n`` (b the opposite edge)
-    plus the regulariser's leading ``kappa / (4 A) I``; the line term's small negative
-    transverse stiffness is left out (a preconditioner must stay positive definite)."""
+    plus the regulariser's leading ``kappa / (4 A) I``; the sheet-edge term's small negative
+    stiffness ``-2 beta I`` is left out (a preconditioner must stay positive definite)."""
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     for t in range(tris.shape[0]):
@@ -188,36 +192,37 @@ class AreaLiquid(Term):
         with two sheet vertices lists them first (see :meth:`from_lattice`).
     weight : (nt,) float64
         ``w_T`` (units of gamma).
-    line_tension : (nt,) float64
-        ``tau_T`` on edge 0-1 (gamma a); 0 except on two-sheet-vertex triangles.
+    edge_share : (nt,) float64
+        ``beta_T`` of ``-beta_T |r_01|^2`` (gamma); sqrt3/12 on two-sheet-vertex triangles,
+        0 elsewhere.
     regularization : float
         ``kappa`` (dimensionless, in units of ``gamma A_ref``).
     surface_tension : float
-        gamma (1 in reduced units); scales ``weight``, ``line_tension`` and ``kappa``.
+        gamma (1 in reduced units); scales ``weight``, ``edge_share`` and ``kappa``.
     """
 
     name = "area_liquid"
     internal = True
 
-    def __init__(self, triangles, weight, line_tension, regularization=DEFAULT_REGULARIZATION,
+    def __init__(self, triangles, weight, edge_share, regularization=DEFAULT_REGULARIZATION,
                  surface_tension: float = 1.0):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.surface_tension = float(surface_tension)
         self.weight = np.ascontiguousarray(weight, dtype=np.float64) * self.surface_tension
-        self.line_tension = (np.ascontiguousarray(line_tension, dtype=np.float64)
-                             * self.surface_tension)
+        self.edge_share = (np.ascontiguousarray(edge_share, dtype=np.float64)
+                           * self.surface_tension)
         self.regularization = float(regularization)
         self.kappa = self.regularization * self.surface_tension
 
     # ------------------------------------------------------------------ construction
     @staticmethod
     def triangle_weights(lattice, weighting: str = "springs_match"):
-        """(triangles, weight, line_tension) for a lattice.
+        """(triangles, weight, edge_share) for a lattice.
 
-        ``"springs_match"`` (default): ``w = 1`` on every triangle with a liquid vertex, line
-        tension ``gamma a/(2 sqrt3)`` on the sheet edge of two-sheet-vertex triangles: the flat
+        ``"springs_match"`` (default): ``w = 1`` on every triangle with a liquid vertex, less
+        ``(sqrt3/12) |r_01|^2`` on the sheet edge of two-sheet-vertex triangles: the flat
         lattice's forces equal the springs', particle by particle. ``"bond_share"``: ``w`` = the
-        triangle's share of liquid bonds (1, 1, 2/3 for 0, 1, 2 sheet vertices), no line term
+        triangle's share of liquid bonds (1, 1, 2/3 for 0, 1, 2 sheet vertices) on its own area
         (same mean tension only; kept for comparison).
         """
         tris = np.asarray(lattice.triangles, np.int64)
@@ -235,19 +240,19 @@ class AreaLiquid(Term):
         assert not sheet[tris[two, 2]].any()
         if weighting == "springs_match":
             w = np.ones(len(tris))
-            tau = np.where(ns == 2, EDGE_LINE_TENSION, 0.0)
+            beta = np.where(ns == 2, EDGE_SHARE, 0.0)
         elif weighting == "bond_share":
             w = np.where(ns == 2, 2.0 / 3.0, 1.0)
-            tau = np.zeros(len(tris))
+            beta = np.zeros(len(tris))
         else:
             raise ValueError(f"weighting {weighting!r}: expected 'springs_match' or 'bond_share'")
-        return tris, w, tau
+        return tris, w, beta
 
     @classmethod
     def from_lattice(cls, lattice, regularization=DEFAULT_REGULARIZATION,
                      weighting: str = "springs_match", surface_tension: float = 1.0):
-        tris, w, tau = cls.triangle_weights(lattice, weighting)
-        return cls(tris, w, tau, regularization, surface_tension)
+        tris, w, beta = cls.triangle_weights(lattice, weighting)
+        return cls(tris, w, beta, regularization, surface_tension)
 
     @classmethod
     def decide(cls, scene):
@@ -279,7 +284,7 @@ class AreaLiquid(Term):
         if len(self.triangles) == 0:
             return 0.0
         v, want = virial_args(vbuf)
-        area_liquid_kernel(pos, box, self.triangles, self.weight, self.line_tension, self.kappa,
+        area_liquid_kernel(pos, box, self.triangles, self.weight, self.edge_share, self.kappa,
                            fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
@@ -302,4 +307,4 @@ class AreaLiquid(Term):
     def params(self):
         return {"surface_tension": self.surface_tension, "regularization": self.regularization,
                 "n_triangles": len(self.triangles),
-                "n_edge_triangles": int((self.line_tension != 0).sum())}
+                "n_edge_triangles": int((self.edge_share != 0).sum())}
