@@ -57,7 +57,7 @@ EDGE_SHARE = SQRT3 / 12.0
 DEFAULT_REGULARIZATION = 0.01
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, fastmath=True)
 def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
                        want_virial):
     """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
@@ -71,6 +71,7 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     third = 1.0 / 3.0
     a_ref = np.sqrt(3.0) / 4.0
+    k8 = kappa / 8.0
     for c in prange(nchunk):
         lo, hi = chunk_bounds(c, nchunk, nt)
         e = 0.0
@@ -85,40 +86,30 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
             by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
             bz = pos[p2, 2] - pos[p0, 2]
             cx, cy, cz = bx - ax, by - ay, bz - az  # e12
+            # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
             mx = ay * bz - az * by
             my = az * bx - ax * bz
             mz = ax * by - ay * bx
             mm = np.sqrt(mx * mx + my * my + mz * mz)
-            A = 0.5 * mm
-            nx, ny, nz = mx / mm, my / mm, mz / mm
-            S = ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy \
-                + cz * cz
+            im = 1.0 / mm
+            S = (ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy
+                 + cz * cz)
             w = weight[t]
-            iA = 1.0 / A
-            e += w * A + kappa * (S * iA / 16.0 - a_ref)
-            # dU/dA and dU/dS: U = w A + kappa S / (16 A)
-            uA = w - kappa * S * iA * iA / 16.0
-            uS = kappa * iA / 16.0
-            # dA/dr0 = n x e12 / 2, dA/dr1 = -n x e02 / 2, dA/dr2 = n x e01 / 2
-            g0x = 0.5 * (ny * cz - nz * cy)
-            g0y = 0.5 * (nz * cx - nx * cz)
-            g0z = 0.5 * (nx * cy - ny * cx)
-            g1x = -0.5 * (ny * bz - nz * by)
-            g1y = -0.5 * (nz * bx - nx * bz)
-            g1z = -0.5 * (nx * by - ny * bx)
-            g2x = 0.5 * (ny * az - nz * ay)
-            g2y = 0.5 * (nz * ax - nx * az)
-            g2z = 0.5 * (nx * ay - ny * ax)
-            # dS/dr0 = -2 (e01 + e02), dS/dr1 = 2 (e01 - e12), dS/dr2 = 2 (e12 + e02)
-            f1x = -(uA * g1x + uS * 2.0 * (ax - cx))
-            f1y = -(uA * g1y + uS * 2.0 * (ay - cy))
-            f1z = -(uA * g1z + uS * 2.0 * (az - cz))
-            f2x = -(uA * g2x + uS * 2.0 * (cx + bx))
-            f2y = -(uA * g2y + uS * 2.0 * (cy + by))
-            f2z = -(uA * g2z + uS * 2.0 * (cz + bz))
-            f0x = -(uA * g0x - uS * 2.0 * (ax + bx))
-            f0y = -(uA * g0y - uS * 2.0 * (ay + by))
-            f0z = -(uA * g0z - uS * 2.0 * (az + bz))
+            e += 0.5 * w * mm + k8 * S * im - kappa * a_ref
+            # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
+            um = (0.5 * w - k8 * S * im * im) * im
+            qx, qy, qz = um * mx, um * my, um * mz
+            uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
+            # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
+            f1x = -(by * qz - bz * qy + uS * (ax - cx))
+            f1y = -(bz * qx - bx * qz + uS * (ay - cy))
+            f1z = -(bx * qy - by * qx + uS * (az - cz))
+            f2x = -(qy * az - qz * ay + uS * (cx + bx))
+            f2y = -(qz * ax - qx * az + uS * (cy + by))
+            f2z = -(qx * ay - qy * ax + uS * (cz + bz))
+            f0x = -f1x - f2x
+            f0y = -f1y - f2y
+            f0z = -f1z - f2z
             beta = edge_share[t]
             if beta != 0.0:
                 # -beta |e01|^2: the sheet edge's third, measured on the sheet edge 0-1
