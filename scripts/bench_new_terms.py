@@ -4,8 +4,10 @@ Per-call time of ``area_liquid`` vs ``liquid_springs`` and ``tension_field`` vs 
 (scatter kernels, energy + forces, no virial) on the same lattice, and the full force
 evaluation ``System.compute`` of the default model (stretch and springs fused into the stencil
 kernel of :mod:`mdfilm.forces._stencil`) against the same with the new models (which go
-through the scatter path). One process, one thread, the variants alternated round by round,
-medians reported: on a loaded machine only the ratios mean anything.
+through the scatter path). One process, one thread, the variants alternated round by round;
+medians and minima reported. On a loaded machine (other processes taking the core in time
+slices) a sample is either undisturbed or several times too long, so the minimum is the better
+estimate of the undisturbed cost; only the ratios mean anything.
 
 Usage: ``NUMBA_NUM_THREADS=1 python scripts/bench_new_terms.py [--sizes 1e4 1e5] [--rounds 15]``
 """
@@ -69,13 +71,18 @@ def main(argv=None):
         }
         for fn in calls.values():  # compile and warm
             fn()
-        reps = max(1, int(2e5 / lat.n))
+        reps = max(1, int(2e4 / lat.n))
         times = {k: [] for k in calls}
         for _ in range(a.rounds):
             for k, fn in calls.items():
                 times[k].append(_time(fn, reps))
         med = {k: float(np.median(v)) for k, v in times.items()}
-        res = {"n": lat.n, "n_sheet": lat.n_sheet, "median_s": med,
+        low = {k: float(np.min(v)) for k, v in times.items()}
+        res = {"n": lat.n, "n_sheet": lat.n_sheet, "median_s": med, "min_s": low,
+               "min ratios": {
+                   "tension_field/stretch": low["tension_field"] / low["stretch"],
+                   "area_liquid/liquid_springs": low["area_liquid"] / low["liquid_springs"],
+                   "compute_new/compute_default": low["compute_new"] / low["compute_default"]},
                "tension_field/stretch": med["tension_field"] / med["stretch"],
                "area_liquid/liquid_springs": med["area_liquid"] / med["liquid_springs"],
                "tension_field/compute_default": med["tension_field"] / med["compute_default"],

@@ -36,7 +36,7 @@ from .base import LammpsRefusal, Term, virial_args
 NU = 1.0 / 3.0
 
 
-@nb.njit(inline="always", cache=True)
+@nb.njit(inline="always", cache=True, fastmath=True)
 def _relaxed_stress(a, b, c, lam, mu, Y, nu):
     """(W, S00, S01, S11) of the relaxed StVK energy for Green strain ``[[a, b], [b, c]]``."""
     m = 0.5 * (a + c)
@@ -54,7 +54,7 @@ def _relaxed_stress(a, b, c, lam, mu, Y, nu):
     return 0.5 * Y * e1 * e1, s * (a - e2), s * b, s * (c - e2)
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, fastmath=True)
 def tension_field_kernel(pos, box, tris, dinv, area0, lam, mu, Y, nu, fbuf, ebuf, vbuf,
                          want_virial):
     """Relaxed StVK per triangle; ``dinv`` (nt, 4) is ``D^-1`` row-major, ``area0`` (nt,)."""
