@@ -221,6 +221,12 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
         elif isinstance(t, Contact):
             t.nlist.update(pos)
             _add_pairs(H, pos, box, t.nlist.pairs, np.pi * t.strength / t.cutoff, t.cutoff)
+        else:
+            # terms branch (issue 12): a term that states its own diagonal blocks (N, 3, 3);
+            # one without them raises NotImplementedError here rather than being skipped
+            H3 = np.zeros((len(pos), 3, 3))
+            t.hessian_blocks(pos, box, H3)
+            H += H3[:, [0, 1, 2, 0, 0, 1], [0, 1, 2, 1, 2, 2]]
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
     _invert(H, lam)
     return H

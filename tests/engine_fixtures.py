@@ -51,6 +51,25 @@ def rough_configuration(lat, seed=1, xy=0.12, z=0.6):
     return pos
 
 
+def fd_forces(system, pos, terms, idx=None, h=1e-6):
+    """(forces, central-difference forces -dU/dx with step h) of ``terms``; the FD only for
+    the particles ``idx`` (default all; zeros elsewhere)."""
+    f = np.zeros_like(pos)
+    system.compute(pos, f, terms)
+    p = pos.copy()
+    fd = np.zeros_like(pos)
+    for i in (range(len(pos)) if idx is None else idx):
+        for a in range(3):
+            old = p[i, a]
+            p[i, a] = old + h
+            ep = system.energy_of(p, terms)
+            p[i, a] = old - h
+            em = system.energy_of(p, terms)
+            p[i, a] = old
+            fd[i, a] = -(ep - em) / (2 * h)
+    return f, fd
+
+
 def make_system(lat, terms, pos, threads=None):
     return System(pos, lat.box, terms, threads=threads, is_sheet=lat.is_sheet)
 

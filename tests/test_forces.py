@@ -9,7 +9,7 @@ import pytest
 from mdfilm.forces import TERMS
 from mdfilm.forces._kernels import min_image
 
-from engine_fixtures import all_terms, make_system, rough_configuration, small_lattice
+from engine_fixtures import all_terms, fd_forces, make_system, rough_configuration, small_lattice
 
 # Central differences with h = 1e-6: truncation error ~ h^2 |U'''| ~ 1e-12 * (stiffness ~1e2),
 # rounding ~ eps |U| / h ~ 1e-16 * 1e3 / 1e-6 = 1e-7 absolute; both below 1e-6 of the largest
@@ -27,19 +27,7 @@ def scene():
 
 
 def _fd_check(system, pos, terms):
-    f = np.zeros_like(pos)
-    system.compute(pos, f, terms)
-    p = pos.copy()
-    fd = np.zeros_like(pos)
-    for i in range(len(pos)):
-        for a in range(3):
-            old = p[i, a]
-            p[i, a] = old + H
-            ep = system.energy_of(p, terms)
-            p[i, a] = old - H
-            em = system.energy_of(p, terms)
-            p[i, a] = old
-            fd[i, a] = -(ep - em) / (2 * H)
+    f, fd = fd_forces(system, pos, terms, h=H)
     scale = np.abs(f).max()
     return np.abs(fd - f).max() / scale, scale
 

@@ -16,7 +16,7 @@ from mdfilm.forces import AreaLiquid, LammpsRefusal, LiquidSprings, Stretch, Ten
 from mdfilm.forces.tension_field import NU
 from mdfilm.lattice import build_lattice, lattice_for_domain
 
-from engine_fixtures import make_system, rough_configuration, small_lattice
+from engine_fixtures import fd_forces, make_system, rough_configuration, small_lattice
 
 # FD step and tolerance as in test_forces (1e-6 of the largest force; the truncation error
 # h^2 |U'''| and the rounding eps |U| / h are both far below it away from a kink)
@@ -25,19 +25,7 @@ TOL = 1e-6
 
 
 def _fd(system, pos, terms, idx=None):
-    f = np.zeros_like(pos)
-    system.compute(pos, f, terms)
-    p = pos.copy()
-    fd = np.zeros_like(pos)
-    for i in (range(len(pos)) if idx is None else idx):
-        for a in range(3):
-            old = p[i, a]
-            p[i, a] = old + H
-            ep = system.energy_of(p, terms)
-            p[i, a] = old - H
-            em = system.energy_of(p, terms)
-            p[i, a] = old
-            fd[i, a] = -(ep - em) / (2 * H)
+    f, fd = fd_forces(system, pos, terms, idx, H)
     sel = slice(None) if idx is None else np.asarray(idx)
     return f, fd, np.abs(fd[sel] - f[sel]).max() / max(np.abs(f[sel]).max(), 1e-300)
 
@@ -388,3 +376,18 @@ def test_lammps_export_refuses_the_new_models(tmp_path):
         assert e.value.key == key and "stock LAMMPS has no" in str(e.value)
     with pytest.raises(LammpsRefusal):
         TensionField.lammps(None)
+
+
+def test_block_jacobi_preconditioner_takes_the_new_terms(rough):
+    # the (experimental) preconditioner adds the terms' own diagonal blocks: finite, and the
+    # new terms' stiffness is in them (heavier blocks than without)
+    from mdfilm.precondition import block_jacobi
+
+    lat, pos, terms = rough
+    with_terms = block_jacobi(make_system(lat, terms, pos), pos)
+    without = block_jacobi(make_system(lat, [terms[0]], pos), pos)
+    assert np.isfinite(with_terms).all()
+    assert with_terms.shape == (lat.n, 6)
+    liquid = ~lat.is_sheet
+    # inverse blocks: the area liquid's stiffness makes the liquid particles' inverses smaller
+    assert (with_terms[liquid, 2] < without[liquid, 2]).mean() > 0.9

@@ -45,7 +45,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
+from ._kernels import add_virial, chunk_bounds
+from ._triangles import cross, edge_vectors, unit_normal
 from .base import LammpsRefusal, Term, virial_args
 
 SQRT3 = float(np.sqrt(3.0))
@@ -79,17 +80,11 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
             p0 = tris[t, 0]
             p1 = tris[t, 1]
             p2 = tris[t, 2]
-            ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)  # e01
-            ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
-            az = pos[p1, 2] - pos[p0, 2]
-            bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)  # e02
-            by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
-            bz = pos[p2, 2] - pos[p0, 2]
-            cx, cy, cz = bx - ax, by - ay, bz - az  # e12
+            # e01 = a, e02 = b, e12 = c
+            ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
+            cx, cy, cz = bx - ax, by - ay, bz - az
             # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
-            mx = ay * bz - az * by
-            my = az * bx - ax * bz
-            mz = ax * by - ay * bx
+            mx, my, mz = cross(ax, ay, az, bx, by, bz)
             mm = np.sqrt(mx * mx + my * my + mz * mz)
             im = 1.0 / mm
             S = (ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy
@@ -149,18 +144,10 @@ def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
         p0 = tris[t, 0]
         p1 = tris[t, 1]
         p2 = tris[t, 2]
-        ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)
-        ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
-        az = pos[p1, 2] - pos[p0, 2]
-        bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)
-        by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
-        bz = pos[p2, 2] - pos[p0, 2]
-        mx = ay * bz - az * by
-        my = az * bx - ax * bz
-        mz = ax * by - ay * bx
-        mm = np.sqrt(mx * mx + my * my + mz * mz)
+        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
+        nx, ny, nz, mm = unit_normal(ax, ay, az, bx, by, bz)
         A = 0.5 * mm
-        n = (mx / mm, my / mm, mz / mm)
+        n = (nx, ny, nz)
         opp = ((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2,
                bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az)
         verts = (p0, p1, p2)

@@ -29,7 +29,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds, min_image
+from ._kernels import add_virial, chunk_bounds
+from ._triangles import edge_vectors, unit_normal
 from .base import LammpsRefusal, Term, virial_args
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
@@ -70,12 +71,7 @@ def tension_field_kernel(pos, box, tris, dinv, area0, lam, mu, Y, nu, fbuf, ebuf
             p0 = tris[t, 0]
             p1 = tris[t, 1]
             p2 = tris[t, 2]
-            g1x = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)
-            g1y = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
-            g1z = pos[p1, 2] - pos[p0, 2]
-            g2x = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)
-            g2y = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
-            g2z = pos[p2, 2] - pos[p0, 2]
+            g1x, g1y, g1z, g2x, g2y, g2z = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
             d00, d01, d10, d11 = dinv[t, 0], dinv[t, 1], dinv[t, 2], dinv[t, 3]
             # F = G D^-1: columns f0, f1
             f0x = g1x * d00 + g2x * d10
@@ -166,17 +162,9 @@ def _tf_hessian_blocks(pos, box, tris, kdiag, H):
         p0 = tris[t, 0]
         p1 = tris[t, 1]
         p2 = tris[t, 2]
-        ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)
-        ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
-        az = pos[p1, 2] - pos[p0, 2]
-        bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)
-        by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
-        bz = pos[p2, 2] - pos[p0, 2]
-        mx = ay * bz - az * by
-        my = az * bx - ax * bz
-        mz = ax * by - ay * bx
-        mm = np.sqrt(mx * mx + my * my + mz * mz)
-        n = (mx / mm, my / mm, mz / mm)
+        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
+        nx, ny, nz, _ = unit_normal(ax, ay, az, bx, by, bz)
+        n = (nx, ny, nz)
         for p in (p0, p1, p2):
             for i in range(3):
                 H[p, i, i] += kdiag
