@@ -22,11 +22,13 @@ def all_terms(lat, youngs=50.0, bending=2.0, rho_g=0.1, contact_strength=10.0,
         Contact(sheet, lat.sheet_bonds, lat.box, contact_strength, contact_cutoff, 0.3,
                 n_particles=lat.n),
         Indenter(indenter_radius, indenter_stiffness, depth=indenter_depth),
-        # the continuum-limit models (issue 12): alternatives to stretch / liquid_springs,
-        # listed together here so that every term's FD check runs on the same hard scene
-        TensionField.from_lattice(lat, youngs),
-        AreaLiquid.from_lattice(lat, 0.05),
     ]
+
+
+def continuum_terms(lat, youngs=50.0, regularization=0.05):
+    """The continuum-limit models (issue 12), alternatives to stretch / liquid_springs: the
+    force tests run them on the same hard scene as all_terms."""
+    return [TensionField.from_lattice(lat, youngs), AreaLiquid.from_lattice(lat, regularization)]
 
 
 def rough_configuration(lat, seed=1, xy=0.12, z=0.6):

@@ -9,7 +9,8 @@ import pytest
 from mdfilm.forces import TERMS
 from mdfilm.forces._kernels import min_image
 
-from engine_fixtures import all_terms, fd_forces, make_system, rough_configuration, small_lattice
+from engine_fixtures import (all_terms, continuum_terms, fd_forces, make_system,
+                             rough_configuration, small_lattice)
 
 # Central differences with h = 1e-6: truncation error ~ h^2 |U'''| ~ 1e-12 * (stiffness ~1e2),
 # rounding ~ eps |U| / h ~ 1e-16 * 1e3 / 1e-6 = 1e-7 absolute; both below 1e-6 of the largest
@@ -22,7 +23,7 @@ TOL = 1e-6
 def scene():
     lat = small_lattice()
     pos = rough_configuration(lat)
-    terms = all_terms(lat)
+    terms = all_terms(lat) + continuum_terms(lat)
     return lat, terms, pos
 
 
