@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mdfilm.forces import (Bending, Contact, GravityLinear, Indenter, LiquidSprings, Stretch,
-                           TiltedGravity)
+from mdfilm.forces import (AreaLiquid, Bending, Contact, GravityLinear, Indenter, LiquidSprings,
+                           Stretch, TensionField, TiltedGravity)
 from mdfilm.lattice import build_lattice
 from mdfilm.system import System
 
@@ -23,6 +23,12 @@ def all_terms(lat, youngs=50.0, bending=2.0, rho_g=0.1, contact_strength=10.0,
                 n_particles=lat.n),
         Indenter(indenter_radius, indenter_stiffness, depth=indenter_depth),
     ]
+
+
+def continuum_terms(lat, youngs=50.0, regularization=0.05):
+    """The continuum-limit models (issue 12), alternatives to stretch / liquid_springs: the
+    force tests run them on the same hard scene as all_terms."""
+    return [TensionField.from_lattice(lat, youngs), AreaLiquid.from_lattice(lat, regularization)]
 
 
 def rough_configuration(lat, seed=1, xy=0.12, z=0.6):
@@ -45,6 +51,25 @@ def rough_configuration(lat, seed=1, xy=0.12, z=0.6):
     pos[q, 1] = lat.positions[q, 1] + 1.25
     pos[c, 2] = -0.2  # inside the indenter
     return pos
+
+
+def fd_forces(system, pos, terms, idx=None, h=1e-6):
+    """(forces, central-difference forces -dU/dx with step h) of ``terms``; the FD only for
+    the particles ``idx`` (default all; zeros elsewhere)."""
+    f = np.zeros_like(pos)
+    system.compute(pos, f, terms)
+    p = pos.copy()
+    fd = np.zeros_like(pos)
+    for i in (range(len(pos)) if idx is None else idx):
+        for a in range(3):
+            old = p[i, a]
+            p[i, a] = old + h
+            ep = system.energy_of(p, terms)
+            p[i, a] = old - h
+            em = system.energy_of(p, terms)
+            p[i, a] = old
+            fd[i, a] = -(ep - em) / (2 * h)
+    return f, fd
 
 
 def make_system(lat, terms, pos, threads=None):

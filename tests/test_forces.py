@@ -9,7 +9,8 @@ import pytest
 from mdfilm.forces import TERMS
 from mdfilm.forces._kernels import min_image
 
-from engine_fixtures import all_terms, make_system, rough_configuration, small_lattice
+from engine_fixtures import (all_terms, continuum_terms, fd_forces, make_system,
+                             rough_configuration, small_lattice)
 
 # Central differences with h = 1e-6: truncation error ~ h^2 |U'''| ~ 1e-12 * (stiffness ~1e2),
 # rounding ~ eps |U| / h ~ 1e-16 * 1e3 / 1e-6 = 1e-7 absolute; both below 1e-6 of the largest
@@ -22,24 +23,12 @@ TOL = 1e-6
 def scene():
     lat = small_lattice()
     pos = rough_configuration(lat)
-    terms = all_terms(lat)
+    terms = all_terms(lat) + continuum_terms(lat)
     return lat, terms, pos
 
 
 def _fd_check(system, pos, terms):
-    f = np.zeros_like(pos)
-    system.compute(pos, f, terms)
-    p = pos.copy()
-    fd = np.zeros_like(pos)
-    for i in range(len(pos)):
-        for a in range(3):
-            old = p[i, a]
-            p[i, a] = old + H
-            ep = system.energy_of(p, terms)
-            p[i, a] = old - H
-            em = system.energy_of(p, terms)
-            p[i, a] = old
-            fd[i, a] = -(ep - em) / (2 * H)
+    f, fd = fd_forces(system, pos, terms, h=H)
     scale = np.abs(f).max()
     return np.abs(fd - f).max() / scale, scale
 
@@ -87,7 +76,8 @@ def test_internal_terms_exert_no_net_force(scene):
     lat, terms, pos = scene
     system = make_system(lat, terms, pos)
     internal = [t for t in terms if t.internal]
-    assert {t.name for t in internal} == {"stretch", "bending", "liquid_springs", "contact"}
+    assert {t.name for t in internal} == {"stretch", "bending", "liquid_springs", "contact",
+                                          "tension_field", "area_liquid"}
     for t in internal:
         f = np.zeros_like(pos)
         system.compute(pos, f, [t])

@@ -9,6 +9,7 @@ registered terms in the registry's order (the evaluation order and the order of 
 Hessian blocks, and the LAMMPS export asks each one for its lines or its refusal.
 ``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
 """
+from .area_liquid import AreaLiquid
 from .base import Decision, LammpsPart, LammpsRefusal, Term
 from .bending import Bending
 from .contact import Contact
@@ -16,6 +17,7 @@ from .gravity_linear import GravityLinear
 from .indenter import Indenter
 from .liquid_springs import LiquidSprings
 from .stretch import Stretch
+from .tension_field import TensionField
 from .tilted_gravity import TiltedGravity
 
 #: name -> term class, in evaluation order
@@ -38,9 +40,10 @@ def unregister(name: str) -> None:
     TERMS.pop(name, None)
 
 
-for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter):
+for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter,
+             TensionField, AreaLiquid):
     register(_cls)
 
 __all__ = ["TERMS", "register", "unregister", "Term", "Decision", "LammpsPart",
            "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
-           "TiltedGravity", "Contact", "Indenter"]
+           "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]

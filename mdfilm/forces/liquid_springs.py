@@ -62,6 +62,9 @@ class LiquidSprings(Term):
 
     @classmethod
     def decide(cls, scene):
+        if scene.has_liquid and scene.config.liquid.model != "springs":
+            return Decision(False, f"liquid.model = {scene.config.liquid.model!r} replaces "
+                                   "the springs")
         on = scene.has_liquid
         return Decision(on, "the bath's surface tension" if on else "no liquid particle")
 
@@ -75,6 +78,8 @@ class LiquidSprings(Term):
 
     @classmethod
     def omega2_of(cls, params):
+        if params.config.liquid.model != "springs":
+            return 0.0
         return cls.bound(1.0 / SQRT3)
 
     @classmethod

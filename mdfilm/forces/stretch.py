@@ -75,6 +75,9 @@ class Stretch(Term):
 
     @classmethod
     def decide(cls, scene):
+        if scene.has_sheet and scene.config.film.model != "lattice":
+            return Decision(False, f"film.model = {scene.config.film.model!r} replaces the "
+                                   "sheet bonds")
         on = scene.has_sheet
         return Decision(on, "the film's in-plane elasticity" if on else "no sheet particle")
 
@@ -95,6 +98,8 @@ class Stretch(Term):
 
     @classmethod
     def omega2_of(cls, params):
+        if params.config.film.model != "lattice":
+            return 0.0
         return cls.bound(cls.spring_constant(params.youngs_2d))
 
     @classmethod
