@@ -27,8 +27,16 @@ scattering forces into per-thread buffers, every particle *gathers* its own forc
   (3) per particle ``f_p = sum_t (r_next(p) - r_prev(p)) x G_t`` over its six triangles (the
   exact gradient of the normals: ``dm/dr_p`` for the cyclic ``m = sum r_q x r_q+1``), with the
   edge vectors taken from the six bond vectors of the bond step;
+* tilted-triangle gravity: per triangle ``(h, q)`` (:func:`_tilt_row`), then per particle the
+  six triangles' vertex forces, gathered with the bonds (:func:`_tilt_six`);
 * linear gravity and the indenter (per particle) and the sum of any other (scatter) term's
   per-chunk buffers, when the row's forces are written out.
+
+The physics is not written here: each formula (the bond coefficients, the hinge term, the
+tilted-triangle gradient, the indenter's push, linear gravity) is a small
+``@njit(inline="always")`` function in its term's module, which its scatter kernel calls too;
+these kernels only gather the geometry and call them. (numba's cache would not notice a change
+in such an imported helper: :mod:`mdfilm._numba_cache` keys it on the kernel sources.)
 
 No scatter, no per-thread force buffer, no reduction pass; a particle's force is the same sum
 in the same order whatever the thread count (so serial and parallel forces agree bitwise);
@@ -51,9 +59,10 @@ vectoriser); ``error_model="numpy"`` (the ZeroDivisionError check of ``1/x`` doe
 reduction next to many stores in the mixed kernel; the row kernels are compiled ``noalias``
 (:func:`_register_noalias`: without it the runtime overlap checks keep short loops scalar);
 runs are rounded to whole vectors (:data:`VSTEP`) and mixed runs widened to whole unrolled
-blocks (:data:`MIXED_BLOCK`) so that no run falls into a long scalar remainder.
+blocks (:data:`~mdfilm.forces.stencil.plan.MIXED_BLOCK`) so that no run falls into a long
+scalar remainder.
 
-:func:`build_plan` recognises the lattice from ``N`` and the box (``nx = Lx``,
+:func:`~mdfilm.forces.stencil.plan.build_plan` recognises the lattice from ``N`` and the box (``nx = Lx``,
 ``ny = Ly / (sqrt3/2)``, lengths in ``a``) and checks every bond and hinge of the terms against
 the stencil; anything it cannot represent (another topology, a bond listed twice or in two
 terms, a hinge that is not a pair of lattice triangles, ...) is left to the terms' own scatter
@@ -142,7 +151,7 @@ def _rsqrt(x):
 #: or never read (the next run's columns of the row buffer, padding), and their energies are
 #: masked out. (Larger steps cost more than they save; the mixed kernel, whose masked
 #: reductions would not vectorise, gets whole blocks by widening its runs at plan time:
-#: :data:`MIXED_BLOCK`.)
+#: :data:`~mdfilm.forces.stencil.plan.MIXED_BLOCK`.)
 VSTEP = 8
 PAD = VSTEP + 8
 
