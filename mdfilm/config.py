@@ -241,6 +241,7 @@ class Protocol:
     relax_max_iter: int = 200_000  #: FIRE iteration cap per depth
     archimedes_tol: float = 1e-4  #: FIRE also requires |F - rho g V|/F below this
     preconditioner: str = "none"  #: "none" | "block_jacobi" (experimental: quasi-static FIRE masses)
+    solver: str = "fire"  #: quasi-static relaxation: "fire" | "newton" (mdfilm.newton)
     record_every: int | str = AUTO  #: steps between records (dynamic mode), or "auto"
     imperfection: float = 1e-3  #: amplitude of the seeded z noise [a]
 
@@ -543,6 +544,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "relax_max_iter": _integer("iterations", lo=1),
         "archimedes_tol": _number("relative residual", lo=0),
         "preconditioner": _choice("block_jacobi", "none"),
+        "solver": _choice("fire", "newton"),
         "record_every": _integer("steps", lo=1, auto=True),
         "imperfection": _number("amplitude in reduced units of a", lo=0, lo_open=False),
     },

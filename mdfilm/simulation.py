@@ -226,12 +226,20 @@ class Simulation:
             return not (r > tol)
 
         if p.preconditioner == "block_jacobi":
-            return PreconditionedFIRE(self.forces, self.system, self.system.pos,
+            fire = PreconditionedFIRE(self.forces, self.system, self.system.pos,
                                       ftol=p.relax_ftol, max_iter=p.relax_max_iter,
                                       extra_stop=archimedes_ok)
-        return FIRE(self.forces, self.system.pos, mass=self.system.mass,
-                    dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
-                    max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
+        else:
+            fire = FIRE(self.forces, self.system.pos, mass=self.system.mass,
+                        dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
+                        max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
+        # ---- [protocol] solver = "newton" (mdfilm.newton): the relaxation of each depth is
+        # Newton's, with this FIRE as its fallback; the same criteria (ftol, Archimedes)
+        if getattr(p, "solver", "fire") == "newton":
+            from .newton import newton_relax
+
+            return newton_relax(self, fire, archimedes_ok)
+        return fire
 
     def relax_flat(self) -> None:
         """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)

@@ -1,0 +1,376 @@
+"""Truncated-Newton trust-region relaxation for the quasi-static protocol
+(``[protocol] solver = "newton"``).
+
+Minimises the total energy at a fixed depth from a warm start (the protocol's secant
+predictor). Each outer iteration solves the trust-region subproblem
+
+    min_p  m(p) = g.p + 1/2 p.H p   subject to  ||p||_M <= Delta
+
+by Steihaug's preconditioned conjugate gradients: it stops at the boundary along a direction
+of negative curvature (``d.Hd <= 0``) -- wrinkling and folding are instabilities the path must
+cross, so such a direction is followed, not avoided -- or when it would leave the region, or
+when the linear residual is small enough (inexact Newton). The step is accepted when the
+actual energy decrease is at least a fraction of the predicted one.
+
+* ``g`` is minus the protocol's force function (the forces with the sheet's and the bath's
+  mean in-plane force removed: constraints holding both centres of mass, so ``g`` and every
+  product ``H v`` live in the constrained subspace and the steps never move those centres).
+* ``H v`` by central differences of that force function, ``-(F(x + h v) - F(x - h v)) / 2h``:
+  two force evaluations per product, exact for every term (contact, tilted gravity included).
+* ``M`` is :func:`mdfilm.hessian.stiff_hessian` (an SPD approximation of the stiff terms'
+  Hessian plus a small shift), inverted approximately by one V-cycle of ``pyamg`` smoothed
+  aggregation with the rigid modes as near-null space (``preconditioner = "amg"``), or by
+  ``scipy.sparse.linalg.spilu`` (``"ilu"``); ``M`` also defines the trust-region norm.
+
+Convergence is judged exactly as FIRE judges it: the largest per-particle force below
+``ftol`` and the protocol's ``extra_stop`` (the Archimedes residual). ``n_iter`` of the
+result counts force evaluations (the initial one, every trial step and both evaluations of
+every Hessian-vector product), the meaning FIRE's iteration count has (one evaluation each).
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
+
+from .hessian import rigid_modes, stiff_hessian
+
+
+@dataclass
+class NewtonResult:
+    converged: bool
+    n_iter: int          #: force evaluations (same meaning as FIRE's n_iter)
+    fmax: float
+    energy: float
+    reason: str = ""     #: why it stopped
+    n_newton: int = 0    #: outer (trust-region) iterations
+    n_cg: int = 0        #: Hessian-vector products
+    n_precond: int = 0   #: preconditioner builds
+    t_precond: float = 0.0  #: wall time of the preconditioner builds [s]
+
+
+def _fmax(f: np.ndarray) -> float:
+    return float(np.sqrt(np.einsum("ij,ij->i", f, f).max()))
+
+
+class NewtonTR:
+    """Truncated-Newton trust-region minimiser with the call shape of :class:`FIRE`.
+
+    Parameters
+    ----------
+    force_fn : callable
+        ``force_fn(pos, out) -> energy`` (the protocol's constrained forces).
+    system : System
+        Supplies the terms for the preconditioner.
+    pos : (N, 3) float64
+        Relaxed in place (normally ``system.pos``).
+    ftol : float
+        Converged when the largest per-particle force is below this (``gamma a``) and
+        ``extra_stop()`` holds.
+    max_evals : int
+        Force-evaluation budget per :meth:`minimize` call; beyond it the call fails.
+    preconditioner : "amg" | "ilu"
+    max_move : float
+        Largest displacement of any particle in one step (``a``): a step is scaled down to
+        it (the contact barrier of a fold is finite; a long step could carry two layers
+        through each other).
+    """
+
+    def __init__(self, force_fn, system, pos, ftol=1e-5, max_evals=200_000, extra_stop=None,
+                 preconditioner="amg", max_move=0.2, shift=None, fd_step=1e-6,
+                 max_cg=300, rebuild_every=5, forcing=0.1):
+        self.force_fn = force_fn
+        self.system = system
+        self.pos = pos
+        self.ftol = float(ftol)
+        self.max_evals = int(max_evals)
+        self.extra_stop = extra_stop
+        self.preconditioner = preconditioner
+        self.max_move = float(max_move)
+        k_liq = 1.0 / np.sqrt(3.0)
+        for t in system.terms:
+            if t.name == "liquid_springs":
+                k_liq = t.k
+        # the shift keeps M definite (the free in-plane translations of a periodic bath);
+        # small against every stiffness the film has, so low modes stay well preconditioned
+        self.shift = 1e-2 * k_liq if shift is None else float(shift)
+        self.fd_step = float(fd_step)
+        self.max_cg = int(max_cg)
+        #: inexact Newton: CG stops when the largest residual is this fraction of the force
+        self.forcing = float(forcing)
+        self.rebuild_every = int(rebuild_every)
+        self.delta = None  # trust radius (M-norm), kept from one call to the next
+        #: per step ``(why, H.v so far, rho, scale, largest move, delta, fmax)`` when a list
+        self.trace = None
+        self.total_iter = 0
+        n = len(pos)
+        self.f = np.zeros_like(pos)
+        self._fa = np.zeros_like(pos)
+        self._fb = np.zeros_like(pos)
+        self._xp = np.zeros_like(pos)
+        self._n = n
+
+    # ------------------------------------------------------------------ pieces
+    def _build_precond(self, x):
+        t0 = _time.perf_counter()
+        M = stiff_hessian(self.system, x, shift=self.shift)
+        if self.preconditioner == "amg":
+            import pyamg
+
+            ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
+                                                   max_coarse=500)
+            solve = ml.aspreconditioner(cycle="V")
+            apply = solve.matvec
+        elif self.preconditioner == "ilu":
+            ilu = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10)
+            apply = ilu.solve
+        else:
+            raise ValueError(f"unknown preconditioner {self.preconditioner!r}")
+        self._M = M
+        self._apply = apply
+        self._n_pc += 1
+        self._t_pc += _time.perf_counter() - t0
+
+    def _precond(self, r: np.ndarray) -> np.ndarray:
+        """``P M^-1 r`` (flat (3N,)); P removes the groups' mean in-plane part, as the force
+        function does, so the direction stays in the constrained subspace."""
+        y = np.asarray(self._apply(r), dtype=np.float64).reshape(-1, 3)
+        self._project(y)
+        return y.reshape(-1)
+
+    def _project(self, v3: np.ndarray) -> None:
+        sysm = self.system
+        n_sheet = int(sysm.is_sheet.sum())
+        if 0 < n_sheet < len(v3):
+            sysm.remove_sheet_and_bath_mean_xy(v3)
+        else:
+            sysm.remove_mean_xy(v3)
+
+    def _hvp(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``H d`` (flat) by central differences of the force function: 2 evaluations."""
+        d3 = d.reshape(-1, 3)
+        dmax = float(np.sqrt(np.einsum("ij,ij->i", d3, d3).max()))
+        if dmax == 0.0:
+            return np.zeros_like(d)
+        h = self.fd_step / dmax
+        xp = self._xp
+        np.add(x, h * d3, out=xp)
+        self.force_fn(xp, self._fa)
+        np.subtract(x, h * d3, out=xp)
+        self.force_fn(xp, self._fb)
+        self._evals += 2
+        self._n_hvp += 1
+        self._stale = True
+        return ((self._fb - self._fa) / (2.0 * h)).reshape(-1)
+
+    def _mnorm2(self, a, b):
+        return float(a @ (self._M @ b))
+
+    def _boundary(self, z, d, delta):
+        """tau >= 0 with ||z + tau d||_M = delta."""
+        zz, zd, dd = self._mnorm2(z, z), self._mnorm2(z, d), self._mnorm2(d, d)
+        disc = max(zd * zd - dd * (zz - delta * delta), 0.0)
+        return (-zd + np.sqrt(disc)) / dd
+
+    def _steihaug(self, x, g, delta, rtol):
+        """Approximate minimiser of the model in the M-ball; returns (p, Hp, why)."""
+        z = np.zeros_like(g)
+        Hz = np.zeros_like(g)
+        r = g.copy()
+        y = self._precond(r)
+        d = -y
+        ry = float(r @ y)
+        for _ in range(self.max_cg):
+            if self._evals + 2 > self.max_evals:
+                return z, Hz, "budget"
+            Hd = self._hvp(x, d)
+            kappa = float(d @ Hd)
+            if kappa <= 0.0:
+                tau = self._boundary(z, d, delta)
+                return z + tau * d, Hz + tau * Hd, "negative curvature"
+            alpha = ry / kappa
+            zn = z + alpha * d
+            if self._mnorm2(zn, zn) >= delta * delta:
+                tau = self._boundary(z, d, delta)
+                return z + tau * d, Hz + tau * Hd, "boundary"
+            z = zn
+            Hz += alpha * Hd
+            r += alpha * Hd
+            r3 = r.reshape(-1, 3)
+            if float(np.sqrt(np.einsum("ij,ij->i", r3, r3).max())) <= rtol:
+                return z, Hz, "converged"
+            y = self._precond(r)
+            ryn = float(r @ y)
+            d = -y + (ryn / ry) * d
+            ry = ryn
+        return z, Hz, "cg cap"
+
+    # ------------------------------------------------------------------ driver
+    def _done(self, x, f, fmax: float) -> bool:
+        if fmax >= self.ftol:
+            return False
+        if self._stale and self.extra_stop is not None:
+            # the last evaluation was not at x (a product H v, a rejected step): the
+            # indenter's reaction that extra_stop reads must be the state's own
+            self.force_fn(x, f)
+            self._evals += 1
+            self._stale = False
+        return self.extra_stop is None or self.extra_stop()
+
+    def minimize(self, max_evals: int | None = None) -> NewtonResult:
+        budget = self.max_evals if max_evals is None else int(max_evals)
+        self.max_evals_call = budget
+        x = self.pos
+        f = self.f
+        self._evals = 0
+        self._n_hvp = 0
+        self._n_pc = 0
+        self._t_pc = 0.0
+        saved_max = self.max_evals
+        self.max_evals = budget
+        try:
+            with threadpool_limits(1, "blas"):
+                # BLAS threads spinning against numba's on a shared machine made the vector
+                # operations of the AMG cycle 5x slower (measured); they are tiny here anyway
+                return self._minimize(x, f)
+        finally:
+            self.max_evals = saved_max
+            self.total_iter += self._evals
+
+    def _result(self, ok, fmax, energy, why, n_newton):
+        return NewtonResult(ok, self._evals, fmax, energy, why, n_newton, self._n_hvp,
+                            self._n_pc, self._t_pc)
+
+    def _minimize(self, x, f) -> NewtonResult:
+        energy = self.force_fn(x, f)
+        self._evals += 1
+        self._stale = False
+        fmax = _fmax(f)
+        x_old = np.empty_like(x)
+        f_try = np.empty_like(f)
+        it = 0
+        n_reject = 0
+        since_build = self.rebuild_every
+        while True:
+            if not (np.isfinite(energy) and np.isfinite(fmax)):
+                return self._result(False, fmax, energy, "non-finite force or energy", it)
+            if self._done(x, f, fmax):
+                return self._result(True, fmax, energy, "converged", it)
+            if self._evals + 3 > self.max_evals:
+                return self._result(False, fmax, energy,
+                                    f"evaluation budget ({self.max_evals}) spent", it)
+            if since_build >= self.rebuild_every:
+                self._build_precond(x)
+                since_build = 0
+            g = -f.reshape(-1)
+            if it == 0 and n_reject == 0:
+                # each depth starts from a new predicted state: the radius left by the last
+                # depth's end game is far too small for it (measured: ~10 doublings lost);
+                # twice the M-norm of the preconditioned gradient step (~ the Newton step)
+                y = self._precond(g)
+                self.delta = 2.0 * np.sqrt(max(float(g @ y), 1e-300))
+            # inexact Newton: the linear residual tightens as the force falls, and ends a
+            # little below the tolerance so that an accepted step can converge
+            rtol = max(self.forcing * fmax, 0.3 * self.ftol)
+            if fmax < self.ftol:  # only the Archimedes residual is left: go further
+                rtol = 0.1 * fmax
+            p, Hp, why = self._steihaug(x, g, self.delta, rtol)
+            if why == "budget":
+                return self._result(False, fmax, energy,
+                                    f"evaluation budget ({self.max_evals}) spent", it)
+            # cap the largest particle move (a fold's contact barrier is finite)
+            p3 = p.reshape(-1, 3)
+            pmax = float(np.sqrt(np.einsum("ij,ij->i", p3, p3).max()))
+            s = 1.0
+            if pmax > self.max_move:
+                s = self.max_move / pmax
+            pred = -(s * float(g @ p) + 0.5 * s * s * float(p @ Hp))
+            if pred <= 0.0:
+                # only rounding in the finite-difference curvature can do this: shrink
+                self.delta *= 0.25
+                n_reject += 1
+                if n_reject > 30:
+                    return self._result(False, fmax, energy,
+                                        "trust region collapsed (no predicted decrease)", it)
+                continue
+            x_old[:] = x
+            x += s * p3
+            e_try = self.force_fn(x, f_try)
+            self._evals += 1
+            it += 1
+            since_build += 1
+            # the energy difference is swamped by rounding near convergence (a sum of ~N
+            # terms); there the trapezoid rule on the forces measures the decrease
+            ared = energy - e_try
+            if abs(pred) < 1e-9 * (abs(energy) + 1.0):
+                ared = 0.5 * s * float((f.reshape(-1) + f_try.reshape(-1)) @ p)
+            rho = ared / pred if np.isfinite(e_try) else -np.inf
+            pm = s * np.sqrt(max(self._mnorm2(p, p), 0.0))
+            if rho < 0.25:
+                self.delta = 0.25 * pm
+            elif rho > 0.75 and (why in ("boundary", "negative curvature")
+                                 or pm >= 0.8 * self.delta):
+                self.delta = 2.0 * self.delta
+            if self.trace is not None:
+                self.trace.append((why, self._n_hvp, rho, s, s * pmax, self.delta, fmax))
+            if rho > 1e-4:
+                self._stale = False
+                energy = e_try
+                f[:] = f_try
+                fmax = _fmax(f)
+                n_reject = 0
+            else:
+                x[:] = x_old
+                self._stale = True
+                n_reject += 1
+                if n_reject > 30:
+                    return self._result(False, fmax, energy,
+                                        "trust region collapsed (30 rejected steps)", it)
+
+
+class NewtonRelax:
+    """What the quasi-static protocol calls at each depth when ``solver = "newton"``:
+    :class:`NewtonTR`, and FIRE from where it stopped when it fails (logged with the reason).
+
+    ``minimize()`` returns the last solver's result with ``n_iter`` the force evaluations of
+    both (FIRE counts one per iteration)."""
+
+    def __init__(self, newton: NewtonTR, fire, log=None, where=None):
+        self.newton = newton
+        self.fire = fire
+        self.log = log or (lambda s: None)
+        self.where = where or (lambda: "")
+        self.total_iter = 0
+        self.history: list[NewtonResult] = []
+
+    def minimize(self):
+        res = self.newton.minimize()
+        self.history.append(res)
+        msg = (f"newton{self.where()}: {res.n_newton} steps, {res.n_cg} H.v products, "
+               f"{res.n_iter} force evaluations, {res.n_precond} preconditioner builds "
+               f"({res.t_precond:.2f} s), max force {res.fmax:.2e}")
+        if res.converged:
+            self.log(msg)
+            self.total_iter += res.n_iter
+            return res
+        self.log(msg + f": not converged ({res.reason}); falling back to FIRE for this depth")
+        fres = self.fire.minimize()
+        self.log(f"fire fallback{self.where()}: {fres.n_iter} iterations, max force "
+                 f"{fres.fmax:.2e} (converged: {fres.converged})")
+        fres.n_iter += res.n_iter
+        self.total_iter += fres.n_iter
+        return fres
+
+
+def newton_relax(sim, fire, extra_stop) -> NewtonRelax:
+    """The Newton relaxer of a :class:`~mdfilm.simulation.Simulation` (its hook in
+    ``Simulation._fire``): the same force function, tolerance, evaluation cap
+    (``relax_max_iter``) and Archimedes criterion as its FIRE, which is the fallback."""
+    p = sim.cfg.protocol
+    newton = NewtonTR(sim.forces, sim.system, sim.system.pos, ftol=p.relax_ftol,
+                      max_evals=p.relax_max_iter, extra_stop=extra_stop)
+    return NewtonRelax(newton, fire, log=sim.log,
+                       where=lambda: f" at depth {sim.indenter.depth:.4g} a")
