@@ -120,8 +120,10 @@ class NewtonTR:
         if self.preconditioner == "amg":
             import pyamg
 
+            # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
+            # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
             ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
-                                                   max_coarse=500)
+                                                   max_coarse=500, coarse_solver="splu")
             solve = ml.aspreconditioner(cycle="V")
             apply = solve.matvec
         elif self.preconditioner == "ilu":
@@ -313,7 +315,9 @@ class NewtonTR:
                 self.delta = 0.25 * pm
             elif rho > 0.75 and (why in ("boundary", "negative curvature")
                                  or pm >= 0.8 * self.delta):
-                self.delta = 2.0 * self.delta
+                # from the step actually taken: a step cut to max_move must not let the
+                # radius grow without bound (seen: 1e7 after a run of capped steps)
+                self.delta = 2.0 * min(self.delta, pm)
             if self.trace is not None:
                 self.trace.append((why, self._n_hvp, rho, s, s * pmax, self.delta, fmax))
             if rho > 1e-4:

@@ -1,0 +1,185 @@
+"""Force evaluations and wall time per depth against N (and Y/gamma), FIRE beside Newton.
+
+Issue #13: both quasi-static solvers (``[protocol] solver = "fire"`` and ``"newton"``) on the
+same scenes at the same tolerances (the defaults: largest force < 1e-5 gamma a and
+|F - rho g V|/F < 1e-4), in one run, alternating per scene. The scene family is R8_g1e-3 of
+the validation study (R/l_c = 8, gamma/Y = 1e-3, eps = 8e-4, domain R + 3 l_c, indenter of
+radius l_c) from 0.3 to 2.5 l_curv; the lattice is refined through l_c/a (N ~ 560 (l_c/a)^2:
+l_c/a = 2, 3, 6, 12 give ~2.2e3, 5.0e3, 2.0e4, 8.1e4 particles).
+
+Counting: ``n_iter`` of a record is force evaluations for both solvers (FIRE: one per
+iteration; Newton: every trial step plus 2 per Hessian-vector product; the analytic
+preconditioner costs none), summed over the unrecorded intermediate relaxations of long
+depth steps. Wall time per depth is measured around each record (on a loaded machine only
+the evaluation counts are comparable between runs).
+
+    .venv/bin/python scripts/solver_scaling.py --lca 2 3            # small sizes (minutes)
+    .venv/bin/python scripts/solver_scaling.py --lca 3 6 12         # the issue's sizes (hours)
+    .venv/bin/python scripts/solver_scaling.py --lca 3 --gY 1e-3 1e-4 1e-5
+
+Writes ``OUT/solver_scaling.csv`` (one row per solver and depth), ``OUT/solver_scaling.json``
+(per scene and solver: totals, medians, force agreement) and ``OUT/solver_scaling.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from mdfilm.config import parse_config  # noqa: E402
+from mdfilm.scene import Scene  # noqa: E402
+from mdfilm.simulation import Simulation  # noqa: E402
+
+G = 9.81
+NU = 1.0 / 3.0
+
+
+def scene_config(lca: float, gY: float = 1e-3, R_lc: float = 8.0, eps: float = 8e-4,
+                 dmin: float = 0.3, dmax: float = 2.5, n_depths: int = 8,
+                 gamma: float = 0.072, rho: float = 1000.0, margin: float = 3.0,
+                 threads: int = 1) -> dict:
+    """The R8_g1e-3 family at ``l_c/a = lca`` as a config dict (SI); depths in l_curv."""
+    lc = math.sqrt(gamma / (rho * G))
+    R = R_lc * lc
+    Y = gamma / gY
+    B = eps * gamma ** 2 / (rho * G)
+    t = math.sqrt(12.0 * (1.0 - NU ** 2) * B / Y)
+    lcurv = lc ** (2 / 3) * R ** (1 / 3)
+    return {
+        "film": {"radius": R, "thickness": t, "youngs_modulus": Y / t},
+        "liquid": {"surface_tension": gamma, "density": rho},
+        "domain": {"half_width": R + margin * lc, "spacing": lc / lca},
+        "indenter": {"radius": lc, "depth": dmax * lcurv},
+        "protocol": {"min_depth": dmin * lcurv, "n_depths": n_depths, "mode": "quasistatic"},
+        "run": {"threads": threads},
+    }
+
+
+def run_one(d: dict, solver: str, log=print) -> dict:
+    d = {k: dict(v) for k, v in d.items()}
+    d["protocol"]["solver"] = solver
+    scene = Scene.from_config(parse_config(d))
+    lines: list[str] = []
+    sim = Simulation(scene, log=lines.append)
+    walls: list[float] = []
+    t_last = [time.perf_counter()]
+
+    def on_record(_sim, rec):
+        now = time.perf_counter()
+        walls.append(now - t_last[0])
+        t_last[0] = now
+        log(f"  {solver:6s} N={sim.system.n} depth {rec.depth:8.4f} a  F = {rec.force:.6g}  "
+            f"evaluations {rec.n_iter:7d}  {walls[-1]:7.2f} s")
+
+    t0 = time.perf_counter()
+    sim.relax_flat()
+    t_flat = time.perf_counter() - t0
+    t_last[0] = time.perf_counter()
+    recs = sim.run(on_record=on_record)
+    return {"solver": solver, "n": int(sim.system.n), "depth": [r.depth for r in recs],
+            "force": [r.force for r in recs], "n_iter": [int(r.n_iter) for r in recs],
+            "wall": walls, "converged": [bool(r.converged) for r in recs],
+            "flat_wall": t_flat, "fallbacks": sum("falling back" in m for m in lines),
+            "lcurv_a": scene.config.curvature_length / scene.units.length}
+
+
+def summarise(runs: dict) -> dict:
+    out = {}
+    for s, r in runs.items():
+        out[s] = {"n": r["n"], "evals_total": int(sum(r["n_iter"])),
+                  "evals_median": float(np.median(r["n_iter"])),
+                  "wall_total": float(sum(r["wall"])), "fallbacks": r["fallbacks"],
+                  "all_converged": all(r["converged"])}
+    if "fire" in runs and "newton" in runs:
+        f, n = np.array(runs["fire"]["force"]), np.array(runs["newton"]["force"])
+        out["max_rel_force_diff"] = float(np.max(np.abs(n / f - 1.0)))
+        out["evals_ratio"] = out["fire"]["evals_total"] / max(out["newton"]["evals_total"], 1)
+        out["wall_ratio"] = out["fire"]["wall_total"] / max(out["newton"]["wall_total"], 1e-9)
+    return out
+
+
+def markdown(results: list) -> str:
+    rows = ["| l_c/a | gamma/Y | N | FIRE evals/depth (median) | Newton evals/depth (median) | "
+            "evals FIRE/Newton (total) | wall FIRE [s] | wall Newton [s] | wall ratio | "
+            "max abs(dF/F) | Newton fallbacks |", "|" + "---|" * 11]
+    for r in results:
+        s = r["summary"]
+        fi, ne = s.get("fire", {}), s.get("newton", {})
+        rows.append(f"| {r['lca']:g} | {r['gY']:g} | {fi.get('n', ne.get('n'))} | "
+                    f"{fi.get('evals_median', float('nan')):.0f} | "
+                    f"{ne.get('evals_median', float('nan')):.0f} | "
+                    f"{s.get('evals_ratio', float('nan')):.2f} | "
+                    f"{fi.get('wall_total', float('nan')):.1f} | "
+                    f"{ne.get('wall_total', float('nan')):.1f} | "
+                    f"{s.get('wall_ratio', float('nan')):.2f} | "
+                    f"{s.get('max_rel_force_diff', float('nan')):.2e} | "
+                    f"{ne.get('fallbacks', '-')} |")
+    # growth of the per-depth evaluations from the smallest to each N, per solver
+    base = results[0]["summary"] if results else {}
+    rows.append("")
+    rows.append("Growth of the median evaluations per depth against the first row: " + ", ".join(
+        f"N={r['summary'].get('fire', r['summary'].get('newton'))['n']}: "
+        + " / ".join(f"{s} x{r['summary'][s]['evals_median'] / base[s]['evals_median']:.2f}"
+                     for s in ("fire", "newton") if s in r["summary"] and s in base)
+        for r in results))
+    return "\n".join(rows) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--lca", type=float, nargs="+", default=[2.0, 3.0],
+                    help="l_c/a values (lattice refinement)")
+    ap.add_argument("--gY", type=float, nargs="+", default=[1e-3], help="gamma/Y values")
+    ap.add_argument("--n-depths", type=int, default=8)
+    ap.add_argument("--dmin", type=float, default=0.3, help="first depth [l_curv]")
+    ap.add_argument("--dmax", type=float, default=2.5, help="last depth [l_curv]")
+    ap.add_argument("--solvers", nargs="+", default=["fire", "newton"],
+                    choices=["fire", "newton"])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default="runs/solver_scaling")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    rows = []
+    for gY in a.gY:
+        for lca in a.lca:
+            d = scene_config(lca, gY=gY, dmin=a.dmin, dmax=a.dmax, n_depths=a.n_depths,
+                             threads=a.threads)
+            print(f"scene l_c/a = {lca:g}, gamma/Y = {gY:g}", flush=True)
+            runs = {}
+            for s in a.solvers:
+                runs[s] = r = run_one(d, s, log=lambda m: print(m, flush=True))
+                for k in range(len(r["depth"])):
+                    rows.append({"lca": lca, "gY": gY, "n": r["n"], "solver": s,
+                                 "depth_a": r["depth"][k], "depth_lcurv": r["depth"][k] /
+                                 r["lcurv_a"], "force": r["force"][k],
+                                 "n_iter": r["n_iter"][k], "wall_s": r["wall"][k],
+                                 "converged": r["converged"][k]})
+            results.append({"lca": lca, "gY": gY, "summary": summarise(runs), "runs": runs})
+            # written after every scene: a long run keeps what it has measured
+            with open(out / "solver_scaling.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+            (out / "solver_scaling.json").write_text(json.dumps(results, indent=1))
+            md = markdown(results)
+            (out / "solver_scaling.md").write_text(
+                "# Quasi-static solvers: force evaluations and wall time per depth\n\n"
+                "Written by `scripts/solver_scaling.py` (both solvers, same scenes and "
+                "tolerances, one run). Evaluations count every force evaluation (Newton: "
+                "2 per Hessian-vector product).\n\n" + md)
+            print(md, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
