@@ -63,53 +63,50 @@ def _emit_pair(rows, cols, vals, at, i, j, B):
 
 
 @nb.njit(cache=True)
+def _separation(pos, box, i, j):
+    """Minimum-image ``r_j - r_i`` as a unit vector (3,) and its length."""
+    d = np.empty(3)
+    d[0] = min_image(pos[j, 0] - pos[i, 0], box[0], 1.0 / box[0])
+    d[1] = min_image(pos[j, 1] - pos[i, 1], box[1], 1.0 / box[1])
+    d[2] = pos[j, 2] - pos[i, 2]
+    r = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    if r > 0.0:
+        d /= r
+    return d, r
+
+
+@nb.njit(cache=True)
+def _central_block(B, e, kn, kt):
+    """``B = kn e e^T + kt (I - e e^T)``: a central pair's 3x3 block."""
+    for p in range(3):
+        for q in range(3):
+            B[p, q] = (kn - kt) * e[p] * e[q] + (kt if p == q else 0.0)
+
+
+@nb.njit(cache=True)
 def _bond_blocks(pos, box, bonds, k, r0, rows, cols, vals, at):
-    """Harmonic bonds ``k/2 (r - r0)^2`` (r0 = 0: zero rest length), transverse part >= 0."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    """Harmonic bonds ``k/2 (r - r0)^2`` (r0 = 0: zero rest length, ``k I``), the transverse
+    stiffness ``k (1 - r0/r)`` clipped at zero."""
     B = np.empty((3, 3))
     for b in range(bonds.shape[0]):
-        i = bonds[b, 0]
-        j = bonds[b, 1]
-        if r0 == 0.0:
-            for p in range(3):
-                for q in range(3):
-                    B[p, q] = k if p == q else 0.0
-        else:
-            d0 = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-            d1 = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-            d2 = pos[j, 2] - pos[i, 2]
-            r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            e = np.array([d0 / r, d1 / r, d2 / r])
-            kt = max(k * (1.0 - r0 / r), 0.0)
-            for p in range(3):
-                for q in range(3):
-                    B[p, q] = (k - kt) * e[p] * e[q] + (kt if p == q else 0.0)
-        at = _emit_pair(rows, cols, vals, at, i, j, B)
+        e, r = _separation(pos, box, bonds[b, 0], bonds[b, 1])
+        kt = k if r0 == 0.0 else max(k * (1.0 - r0 / r), 0.0)
+        _central_block(B, e, k, kt)
+        at = _emit_pair(rows, cols, vals, at, bonds[b, 0], bonds[b, 1], B)
     return at
 
 
 @nb.njit(cache=True)
 def _contact_blocks(pos, box, pairs, Kc, rc, rows, cols, vals, at):
     """Normal stiffness ``U'' = -K_c (pi/r_c) cos(pi r / r_c)`` (>= 0) of pairs inside r_c."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
     B = np.empty((3, 3))
     for b in range(pairs.shape[0]):
-        i = pairs[b, 0]
-        j = pairs[b, 1]
-        d0 = min_image(pos[j, 0] - pos[i, 0], Lx, iLx)
-        d1 = min_image(pos[j, 1] - pos[i, 1], Ly, iLy)
-        d2 = pos[j, 2] - pos[i, 2]
-        r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        e, r = _separation(pos, box, pairs[b, 0], pairs[b, 1])
         kn = 0.0
         if 0.0 < r < rc:
             kn = max(-Kc * np.pi / rc * np.cos(np.pi * r / rc), 0.0)
-        e = np.array([d0, d1, d2]) / max(r, 1e-300)
-        for p in range(3):
-            for q in range(3):
-                B[p, q] = kn * e[p] * e[q]
-        at = _emit_pair(rows, cols, vals, at, i, j, B)
+        _central_block(B, e, kn, 0.0)
+        at = _emit_pair(rows, cols, vals, at, pairs[b, 0], pairs[b, 1], B)
     return at
 
 

@@ -88,7 +88,8 @@ def run_one(d: dict, solver: str, log=print) -> dict:
             "force": [r.force for r in recs], "n_iter": [int(r.n_iter) for r in recs],
             "wall": walls, "converged": [bool(r.converged) for r in recs],
             "flat_wall": t_flat, "fallbacks": sum("falling back" in m for m in lines),
-            "lcurv_a": scene.config.curvature_length / scene.units.length}
+            "lcurv_a": scene.config.curvature_length / scene.units.length,
+            "log": [m for m in lines if m.startswith(("newton", "fire fallback"))]}
 
 
 def summarise(runs: dict) -> dict:

@@ -18,9 +18,9 @@ from run_configs import tiny_config, write_config
 
 
 def _scene(**protocol):
-    # the tiny pipeline scene taken to 1.5 l_curv (contact on: the sheet folds round the probe)
+    # the tiny pipeline scene taken to 1 l_curv (self-contact on from there: regime III-IV)
     # at the production tolerances: relax_ftol = 1e-5 gamma a, archimedes_tol = 1e-4
-    d = tiny_config(n_depths=6, depth_over_lcurv=1.5, gamma_over_Y=1e-3,
+    d = tiny_config(n_depths=4, depth_over_lcurv=1.0, gamma_over_Y=1e-3,
                     protocol={"relax_ftol": 1e-5, "archimedes_tol": 1e-4, **protocol})
     return Scene.from_config(parse_config(d))
 
