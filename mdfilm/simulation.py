@@ -102,11 +102,12 @@ class Simulation:
         ``log(str)`` for progress and diagnostics.
     relax : class, optional
         The quasi-static relaxation strategy (``relax(sim)`` with ``relax(depth, prediction)
-        -> RelaxResult``, see :mod:`mdfilm.protocols`); FIRE by default.
+        -> RelaxResult``, see :mod:`mdfilm.protocols`); by default the one
+        ``[protocol] solver`` names: FIRE, or Newton (:class:`mdfilm.newton.NewtonStrategy`).
     """
 
     def __init__(self, scene: Scene, system: System | None = None, log=None,
-                 relax=FireRelax):
+                 relax=None):
         self.scene = scene
         self.cfg = scene.config
         self.system = system if system is not None else scene.build_system()
@@ -129,6 +130,12 @@ class Simulation:
         load = scene.depth_schedule()
         self.schedule = np.concatenate([load, load[::-1][1:]]) if p.unload else load
         self.n_load = len(load)
+        if relax is None:
+            relax = FireRelax
+            if p.solver == "newton":
+                from .newton import NewtonStrategy
+
+                relax = NewtonStrategy
         self.relax_class = relax
         self.protocol = Dynamic(self) if p.mode == "dynamic" else QuasiStatic(self, relax)
         self.last_good: dict = {}   # the state after the last record that passed the guards
