@@ -193,11 +193,14 @@ class Scene:
         return terms
 
     def build_system(self, threads: int | None = None) -> System:
+        # [run] threads = 0 (all cores, the default): the governor picks 1 or all, measured
+        adaptive = not self.config.run.threads
         if threads is None:
             threads = self.config.run.threads or None
         lat = self.lattice
         return System(lat.positions, lat.box, self.build_terms(),
                       mass=self.config.integrator.mass, threads=threads,
+                      adaptive_threads=adaptive,
                       is_sheet=lat.is_sheet)
 
     # ------------------------------------------------------------------ numerical controls

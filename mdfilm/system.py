@@ -19,6 +19,7 @@ from numba import prange
 from .forces._kernels import reduce_chunks, zero3
 from .forces._stencil import build_plan
 from .forces.base import Term
+from .threads import ThreadGovernor
 
 
 #: Chunks of the mean in-plane force sum (fixed, so the sum's rounding is thread-independent)
@@ -167,10 +168,15 @@ class System:
     fused : bool
         Use the fused lattice kernels where they apply (default). ``False`` runs every term
         through its own scatter kernel (the reference path; tests compare the two).
+    adaptive_threads : bool
+        Let a :class:`~mdfilm.threads.ThreadGovernor` choose, evaluation by evaluation, whether
+        1 thread or ``threads`` threads run the chunks (the faster, measured; forces do not
+        depend on it). Off: always ``threads`` threads.
     """
 
     def __init__(self, positions, box, terms: list[Term], mass: float = 1.0,
-                 threads: int | None = None, is_sheet=None, fused: bool = True):
+                 threads: int | None = None, is_sheet=None, fused: bool = True,
+                 adaptive_threads: bool = False):
         self.pos = np.array(positions, dtype=np.float64, order="C")
         self.vel = np.zeros_like(self.pos)
         self.force = np.zeros_like(self.pos)
@@ -183,6 +189,7 @@ class System:
         self.is_sheet = (np.zeros(len(self.pos), bool) if is_sheet is None
                          else np.asarray(is_sheet, bool))
         self.fused = bool(fused)
+        self.adaptive_threads = bool(adaptive_threads)
         self.set_threads(threads)
         self.energies: dict[str, float] = {t.name: 0.0 for t in self.terms}
         self.n_force_calls = 0
@@ -195,6 +202,8 @@ class System:
         numba.set_num_threads(threads)
         _THREADS[0] = threads
         self.threads = threads
+        self.governor = (ThreadGovernor(threads, apply=_use_threads)
+                         if self.adaptive_threads and threads > 1 else None)
         self._fbuf_arr = None  # per-chunk scatter buffers, allocated when a term needs them
         self._ebuf = np.zeros(threads)
         self._vbuf = None
@@ -207,6 +216,11 @@ class System:
         if self._fbuf_arr is None:
             self._fbuf_arr = np.zeros((self.threads, len(self.pos), 3))
         return self._fbuf_arr
+
+    @property
+    def run_threads(self) -> int:
+        """Threads running the chunks now (the governor's current pick, or ``threads``)."""
+        return self.governor.current if self.governor else self.threads
 
     @property
     def n(self) -> int:
@@ -229,7 +243,8 @@ class System:
         :attr:`energies`. ``terms`` restricts the evaluation (tests, analysis)."""
         pos = self.pos if pos is None else pos
         out = self.force if out is None else out
-        _use_threads(self.threads)  # this system's thread count (1 = serial)
+        # this system's thread count (1 = serial), or the governor's pick for this cycle
+        _use_threads(self.governor.before_evaluation() if self.governor else self.threads)
         terms = self.terms if terms is None else terms
         plan, fused, rest, _, touched, frow = self._plan_entry(terms)
         en = self.energies
@@ -316,7 +331,7 @@ class System:
 
         Summed in :data:`MEAN_CHUNKS` fixed chunks whatever the thread count, so a run gives
         bitwise the same trajectory serial and parallel (the fused forces already do)."""
-        _use_threads(self.threads)
+        _use_threads(self.run_threads)
         sb = self._msbuf
         if sb is None:
             sb = self._msbuf = np.zeros((MEAN_CHUNKS, 2))
@@ -332,7 +347,7 @@ class System:
         probe's axis (a rigid-body mode that nothing restrains once the sheet is a steep cone
         round a small sphere), and the bath cannot drift. A constraint, as
         :meth:`remove_mean_xy`: at an axisymmetric state both means vanish."""
-        _use_threads(self.threads)
+        _use_threads(self.run_threads)
         g = getattr(self, "_groups", None)
         if g is None:
             labels = self.is_sheet.astype(np.int8)
