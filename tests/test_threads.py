@@ -124,3 +124,42 @@ def test_forces_do_not_depend_on_the_thread_count():
     (e1, f1), = out[1]
     assert e1 == e2 == e2b
     assert np.array_equal(f1, f2) and np.array_equal(f2, f2b)
+
+
+def test_fire_relaxation_does_not_depend_on_the_governors_picks():
+    """A FIRE relaxation whose thread count flips at random between evaluations ends in
+    bitwise the same state as one that ran on 2 threads throughout: the governor may switch
+    at any evaluation of a run without changing its result."""
+    import numba
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("numba has one thread here")
+    from engine_fixtures import all_terms, make_system, rough_configuration, small_lattice
+
+    from mdfilm.integrate import FIRE
+
+    lat = small_lattice()
+    pos0 = rough_configuration(lat, z=0.05)
+    terms = [t for t in all_terms(lat) if t.name != "contact"]
+
+    class RandomPick:
+        def __init__(self, seed):
+            self.rng = np.random.default_rng(seed)
+            self.current = 2
+
+        def before_evaluation(self):
+            self.current = int(self.rng.choice([1, 2]))
+            return self.current
+
+    finals = []
+    for pick in (None, RandomPick(1), RandomPick(2)):
+        system = make_system(lat, terms, pos0, threads=2)
+        system.governor = pick
+        w = system.omega_max()
+        fire = FIRE(system.compute, system.pos, mass=system.mass, dt=0.5 / w, dt_max=1.0 / w,
+                    dt_min=1e-3 / w, ftol=1e-6, max_iter=400)
+        res = fire.minimize()
+        finals.append((res.n_iter, system.pos.copy()))
+    assert finals[0][0] == finals[1][0] == finals[2][0]
+    assert np.array_equal(finals[0][1], finals[1][1])
+    assert np.array_equal(finals[0][1], finals[2][1])
