@@ -68,6 +68,13 @@ AUTO = "auto"
 MAX_PARTICLES = 20_000_000
 """Largest lattice accepted (particles)."""
 
+#: Bounds of the integer keys (what a run can allocate or represent): a record is a
+#: force.csv row and ~1 kB of memory, a count is held in int64, the noise seed in uint64.
+MAX_RECORDS = 1_000_000
+MAX_COUNT = 2**62
+MAX_SEED = 2**64 - 1
+MAX_THREADS = 4096
+
 BYTES_PER_PARTICLE = 1000
 """Rough memory per particle (state, force buffers, topology, neighbour list), for messages."""
 
@@ -401,8 +408,10 @@ def _number(what: str, *, lo: float | None = None, lo_open: bool = True,
     return check
 
 
-def _integer(what: str, *, lo: int, auto: bool = False) -> Callable[[Any], Any]:
-    expected = f"an integer >= {lo} ({what})" if what else f"an integer >= {lo}"
+def _integer(what: str, *, lo: int, hi: int, auto: bool = False) -> Callable[[Any], Any]:
+    """An integer in ``[lo, hi]``: ``hi`` bounds what the run can allocate or represent (a
+    huge ``n_depths`` would otherwise die in the allocator with a raw MemoryError)."""
+    expected = f"an integer >= {lo} and <= {hi:,}" + (f" ({what})" if what else "")
     if auto:
         expected = f'"auto" or {expected}'
 
@@ -414,6 +423,8 @@ def _integer(what: str, *, lo: int, auto: bool = False) -> Callable[[Any], Any]:
             n = int(v)
             if n < lo:
                 raise _Bad(expected)
+            if n > hi:
+                raise _Bad(expected, "too large", f"at most {hi:,}")
             return n
         if _is_number(v):
             x = float(v)
@@ -534,16 +545,16 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "protocol": {
         "mode": _choice("quasistatic", "dynamic"),
         "min_depth": _number(_LEN, lo=0, auto=True),
-        "n_depths": _integer("number of recorded depths", lo=2),
+        "n_depths": _integer("number of recorded depths", lo=2, hi=MAX_RECORDS),
         "spacing_rule": _choice("log", "linear"),
         "unload": _boolean(),
         "speed": _number("speed in reduced units a/tau", lo=0, auto=True),
         "speed_ramp": _boolean(),
         "relax_ftol": _number("force tolerance in reduced units gamma a", lo=0),
-        "relax_max_iter": _integer("iterations", lo=1),
+        "relax_max_iter": _integer("iterations", lo=1, hi=MAX_COUNT),
         "archimedes_tol": _number("relative residual", lo=0),
         "preconditioner": _choice("block_jacobi", "none"),
-        "record_every": _integer("steps", lo=1, auto=True),
+        "record_every": _integer("steps", lo=1, hi=MAX_COUNT, auto=True),
         "imperfection": _number("amplitude in reduced units of a", lo=0, lo_open=False),
     },
     "integrator": {
@@ -553,16 +564,16 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
                              hint="velocity Verlet is unstable for omega_max dt >= 2"),
         "damping": _number("damping in reduced units 1/tau", lo=0, lo_open=False, auto=True),
         "temperature": _number("temperature kT in reduced units gamma a^2", lo=0, lo_open=False),
-        "seed": _integer("", lo=0),
+        "seed": _integer("", lo=0, hi=MAX_SEED),
         "mass": _number("mass in reduced units", lo=0),
         "allow_unstable_dt": _boolean(),
     },
     "output": {
-        "trajectory_every": _integer("records between trajectory frames", lo=1),
+        "trajectory_every": _integer("records between trajectory frames", lo=1, hi=MAX_RECORDS),
         "checkpoint_every": _number("wall time in s", lo=0),
     },
     "run": {
-        "threads": _integer("0 = all cores", lo=0),
+        "threads": _integer("0 = all cores", lo=0, hi=MAX_THREADS),
         "preset": _choice("standard", "draft", "publication"),
         "dtype": _dtype(),
     },
@@ -834,6 +845,42 @@ def _fill_preset(data: Mapping[str, Any]) -> tuple[Mapping[str, Any], tuple]:
     return presets.fill(data, name)
 
 
+def _duplicate_key(text: str, line_no: int) -> str | None:
+    """The dotted name of the key set on line ``line_no`` (1-based) and the line that set
+    it first, for tomllib's "Cannot overwrite a value" (which names neither)."""
+    lines = text.splitlines()
+    if not 1 <= line_no <= len(lines):
+        return None
+    table, first = "", None
+    key = lines[line_no - 1].split("=", 1)[0].strip().strip('"')
+    for i, ln in enumerate(lines[:line_no - 1], 1):
+        st = ln.strip()
+        if st.startswith("[") and not st.startswith("[["):
+            table = st.strip("[] ")
+        elif st.split("=", 1)[0].strip().strip('"') == key and "=" in st and first is None:
+            first = (i, table)
+    cur = table
+    name = f"{cur}.{key}" if cur else key
+    if first is not None and first[1] == cur:
+        return f"{name} is set twice (lines {first[0]} and {line_no})"
+    return f"{name} is set twice (line {line_no})"
+
+
+def _toml_problem(text: str, e: Exception) -> str:
+    """tomllib's message, with the key named when it is a duplicate."""
+    import re
+
+    msg = str(e)
+    m = re.match(r"Cannot overwrite a value \(at line (\d+), column \d+\)", msg)
+    if m:
+        dup = _duplicate_key(text, int(m.group(1)))
+        if dup:
+            return f"{dup}: {msg}"
+    if msg.startswith("Cannot overwrite a value"):
+        return f"a key is set twice (a dotted key or an inline table): {msg}"
+    return msg
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a TOML config file.
 
@@ -850,7 +897,9 @@ def load_config(path: str | Path) -> Config:
         raise ConfigError(None, src, "a readable TOML file",
                           problem=f"cannot read the config file ({reason})", source=src) from None
     try:
-        text = raw.decode("utf-8")
+        # "utf-8-sig": a byte-order mark (as some Windows editors write) is not TOML, but it
+        # is not the user's mistake either: it is dropped
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise ConfigError(None, src, "a UTF-8 encoded TOML file",
                           problem=f"not UTF-8 text (byte {e.start})", source=src) from None
@@ -858,7 +907,8 @@ def load_config(path: str | Path) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(None, src, "a TOML file",
-                          problem=f"not valid TOML: {e}", source=src) from None
+                          problem=f"not valid TOML: {_toml_problem(text, e)}",
+                          source=src) from None
     if not data:
         raise ConfigError(None, src, "at least the tables [film], [liquid], [domain] and "
                           "[indenter]", problem="the config file is empty" if not text.strip()
@@ -876,18 +926,25 @@ def _mm(x: float) -> str:
 
 def _check_consistency(cfg: Config) -> list[str]:
     """Raise on contradictions between values; return the warnings."""
-    src = cfg.source
-    f, q, d, ind = cfg.film, cfg.liquid, cfg.domain, cfg.indenter
-    pr, ig, ph = cfg.protocol, cfg.integrator, cfg.physics
-    a = d.spacing
-    R = f.radius
-    lc = cfg.capillary_length
+    _check_lattice(cfg)
+    _check_depths_and_dt(cfg)
     warn: list[str] = []
+    _warn_resolution(cfg, warn)
+    _warn_validity(cfg, warn)
+    return warn
 
+
+def _err(cfg: Config):
     def err(key: str, value: Any, expected: str, hint: str | None = None) -> ConfigError:
-        return ConfigError(key, value, expected, hint=hint, source=src)
+        return ConfigError(key, value, expected, hint=hint, source=cfg.source)
 
-    # -- the lattice against the physical lengths -----------------------------------------
+    return err
+
+
+def _check_lattice(cfg: Config) -> None:
+    """The lattice against the physical lengths."""
+    err, d, a, R, lc = _err(cfg), cfg.domain, cfg.domain.spacing, cfg.film.radius, \
+        cfg.capillary_length
     if lc / a < 2.0:
         raise err("domain.spacing", a,
                   f"at most l_c/2 = {_mm(lc / 2)} (l_c = sqrt(gamma/(rho g)) = {_mm(lc)})",
@@ -913,7 +970,10 @@ def _check_consistency(cfg: Config) -> list[str]:
                   f"this domain needs nx x ny = {nx} x {ny} = {n:,} particles, roughly "
                   f"{gb:.3g} GB of memory; coarsen domain.spacing or shrink domain.half_width")
 
-    # -- the indenter and the depth range -------------------------------------------------
+
+def _check_depths_and_dt(cfg: Config) -> None:
+    """The indenter, the depth range and the time step."""
+    err, d, ind, pr, ig = _err(cfg), cfg.domain, cfg.indenter, cfg.protocol, cfg.integrator
     if ind.depth > d.half_width:
         raise err("indenter.depth", ind.depth,
                   f"at most domain.half_width = {_mm(d.half_width)}",
@@ -925,22 +985,22 @@ def _check_consistency(cfg: Config) -> list[str]:
         raise err("protocol.min_depth", pr.min_depth,
                   f"less than indenter.depth = {_mm(ind.depth)}",
                   "depths are recorded from protocol.min_depth to indenter.depth")
+    # the time step (beyond the limit with allow_unstable_dt: a warning, _warn_resolution)
+    if ig.dt != AUTO and cfg.omega_max * ig.dt >= 2.0 and not ig.allow_unstable_dt:
+        raise err("integrator.dt", ig.dt,
+                  f"less than 2/omega_max = {2.0 / cfg.omega_max:.4g} tau (velocity Verlet's "
+                  f"stability limit; omega_max dt = {cfg.omega_max * ig.dt:.3g})",
+                  "set integrator.allow_unstable_dt = true to run anyway")
 
-    # -- the time step ----------------------------------------------------------------------
-    if ig.dt != AUTO:
-        wdt = cfg.omega_max * ig.dt
-        if wdt >= 2.0:
-            limit = 2.0 / cfg.omega_max
-            if not ig.allow_unstable_dt:
-                raise err("integrator.dt", ig.dt,
-                          f"less than 2/omega_max = {limit:.4g} tau (velocity Verlet's "
-                          f"stability limit; omega_max dt = {wdt:.3g})",
-                          "set integrator.allow_unstable_dt = true to run anyway")
-            warn.append(f"integrator.dt = {ig.dt:.4g}: omega_max dt = {wdt:.3g} >= 2, beyond "
-                        "velocity Verlet's stability limit (allowed by "
-                        "integrator.allow_unstable_dt)")
 
-    # -- warnings: resolution ------------------------------------------------------------------
+def _warn_resolution(cfg: Config, warn: list[str]) -> None:
+    """Warnings: the explicit unstable time step, the resolution, the domain size."""
+    d, ind, ig = cfg.domain, cfg.indenter, cfg.integrator
+    a, R, lc = d.spacing, cfg.film.radius, cfg.capillary_length
+    if ig.dt != AUTO and cfg.omega_max * ig.dt >= 2.0:
+        warn.append(f"integrator.dt = {ig.dt:.4g}: omega_max dt = {cfg.omega_max * ig.dt:.3g} "
+                    ">= 2, beyond velocity Verlet's stability limit (allowed by "
+                    "integrator.allow_unstable_dt)")
     if lc / a < 4.0:
         warn.append(f"domain.spacing = {_mm(a)}: l_c/a = {lc / a:.3g} < 4, the capillary "
                     f"length (l_c = {_mm(lc)}) is coarsely resolved")
@@ -960,7 +1020,11 @@ def _check_consistency(cfg: Config) -> list[str]:
         warn.append(f"indenter.radius = {_mm(ind.radius)}: wider than the film "
                     f"(film.radius = {_mm(R)})")
 
-    # -- warnings: the theory's validity ---------------------------------------------------
+
+def _warn_validity(cfg: Config, warn: list[str]) -> None:
+    """Warnings: the theory's validity, and keys the chosen mode ignores."""
+    f, q, pr, ph = cfg.film, cfg.liquid, cfg.protocol, cfg.physics
+    R, lc = f.radius, cfg.capillary_length
     eps = cfg.bendability
     if eps >= 1e-3:
         warn.append(f"film.thickness = {_mm(f.thickness)}: bendability eps = B rho g/gamma^2 "
@@ -987,4 +1051,3 @@ def _check_consistency(cfg: Config) -> list[str]:
             if v != AUTO and v is not False:
                 warn.append(f"protocol.{k} = {_fmt_value(v)}: ignored in quasistatic mode "
                             '(set protocol.mode = "dynamic" to use it)')
-    return warn
