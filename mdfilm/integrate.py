@@ -51,6 +51,9 @@ FASTMATH = {"reassoc", "contract", "nsz"}
 #: the same way for any thread count and runs are reproducible serial and parallel
 REDUCE_CHUNKS = 16
 
+#: Iterations between the minimisers' ``progress`` calls (a chance to checkpoint mid-depth).
+PROGRESS_EVERY = 100
+
 
 @nb.njit(inline="always", cache=True)
 def _bounds(c, nchunk, n):
@@ -493,6 +496,13 @@ class FireSchedule:
         self.n_neg = 0
         self.stalled = False
 
+    def state(self) -> dict:
+        return {"dt": self.dt, "alpha": self.alpha, "n_pos": self.n_pos, "n_neg": self.n_neg}
+
+    def restore(self, st: dict) -> None:
+        self.dt, self.alpha = float(st["dt"]), float(st["alpha"])
+        self.n_pos, self.n_neg = int(st["n_pos"]), int(st["n_neg"])
+
     def update(self, p: float, it: int) -> bool:
         """Adapt to the power ``p`` at iteration ``it``; True when the step went uphill."""
         m = self.m
@@ -532,8 +542,9 @@ class FIRE:
 
     def __init__(self, force_fn, pos, mass=1.0, dt=0.05, dt_max=0.2, dt_min=1e-4,
                  ftol=1e-6, max_iter=100000, n_delay=20, f_inc=1.1, f_dec=0.5, alpha0=0.25,
-                 f_alpha=0.99, n_neg_max=5000, extra_stop=None):
+                 f_alpha=0.99, n_neg_max=5000, extra_stop=None, progress=None):
         self.force_fn = force_fn
+        self.progress = progress  # progress(snapshot) every PROGRESS_EVERY iterations
         self.pos = pos
         self.vel = np.zeros_like(pos)
         self.f = np.zeros_like(pos)
@@ -552,11 +563,16 @@ class FIRE:
         self.extra_stop = extra_stop
         self.total_iter = 0
 
-    def minimize(self, max_iter: int | None = None) -> FireResult:
+    def minimize(self, max_iter: int | None = None, resume: dict | None = None) -> FireResult:
+        """Relax ``pos``. ``resume``: a ``snapshot()`` passed to ``progress`` (with ``pos``
+        as it was then) continues that minimisation bit for bit."""
         max_iter = self.max_iter if max_iter is None else int(max_iter)
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0  # state reset: the indenter moved (DESIGN: reset after each move)
         sched = FireSchedule(self)
+        if resume is not None:
+            vel[:] = resume["vel"]
+            sched.restore(resume)
         energy = self.force_fn(pos, f)
         # the reductions (P, |v|, |F|) sum in a fixed number of chunks, whatever the thread
         # count, so a minimisation is bitwise the same serial and parallel
@@ -564,7 +580,7 @@ class FIRE:
         sb1 = np.zeros(REDUCE_CHUNKS)
         nthr = nb.get_num_threads()  # the elementwise passes: set by the force function
         p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
-        it = 0
+        it = 0 if resume is None else int(resume["it"])
         while it < max_iter:
             if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
                 self.total_iter += it
@@ -586,5 +602,9 @@ class FIRE:
             energy = self.force_fn(pos, f)
             p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
             it += 1
+            if self.progress is not None and it % PROGRESS_EVERY == 0:
+                # (pos, vel, the schedule, it) is all of the loop's state: f and the sums
+                # are recomputed from pos and vel on resumption, to the same bits
+                self.progress(lambda: {"vel": vel.copy(), "it": it, **sched.state()})
         self.total_iter += it
         return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)

@@ -77,8 +77,10 @@ class PreconditionedFIRE:
 
     def __init__(self, force_fn, system, pos, ftol=1e-6, max_iter=100000, dt=0.1,
                  dt_max=0.7, dt_min=1e-4, n_delay=20, f_inc=1.1, f_dec=0.5, alpha0=0.25,
-                 f_alpha=0.99, n_neg_max=5000, rebuild_every=100, extra_stop=None):
+                 f_alpha=0.99, n_neg_max=5000, rebuild_every=100, extra_stop=None,
+                 progress=None):
         self.force_fn = force_fn
+        self.progress = progress  # progress(snapshot) at each periodic rebuild
         self.system = system
         self.pos = pos
         self.vel = np.zeros_like(pos)
@@ -96,16 +98,24 @@ class PreconditionedFIRE:
     def _n_builds(self) -> int:
         return sum(t.nlist.n_builds for t in self.system.terms if hasattr(t, "nlist"))
 
-    def minimize(self, max_iter: int | None = None) -> FireResult:
+    def minimize(self, max_iter: int | None = None, resume: dict | None = None) -> FireResult:
+        """As :meth:`mdfilm.integrate.FIRE.minimize` (``resume``: a progress snapshot)."""
         max_iter = self.max_iter if max_iter is None else int(max_iter)
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0
         sched = FireSchedule(self)
-        pinv = block_jacobi(self.system, pos)
-        n_builds = self._n_builds()
-        energy = self.force_fn(pos, f)
+        if resume is None:
+            pinv = block_jacobi(self.system, pos)
+            n_builds = self._n_builds()
+            energy = self.force_fn(pos, f)
+        else:  # the snapshot was taken right after a rebuild: forces first, as there
+            vel[:] = resume["vel"]
+            sched.restore(resume)
+            energy = self.force_fn(pos, f)
+            pinv = block_jacobi(self.system, pos)
+            n_builds = self._n_builds()
         p, d2, fmax2 = _stats(vel, f, pinv)
-        it = 0
+        it = 0 if resume is None else int(resume["it"])
         while it < max_iter:
             if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
                 self.total_iter += it
@@ -125,5 +135,7 @@ class PreconditionedFIRE:
                 pinv = block_jacobi(self.system, pos)
                 n_builds = nb
             p, d2, fmax2 = _stats(vel, f, pinv)
+            if self.progress is not None and it % self.rebuild_every == 0:
+                self.progress(lambda: {"vel": vel.copy(), "it": it, **sched.state()})
         self.total_iter += it
         return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)

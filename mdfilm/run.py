@@ -37,7 +37,6 @@ file is written; a failure during the run raises :class:`RunFailed` after writin
 from __future__ import annotations
 
 import os
-import platform
 import sys
 import tempfile
 import time as _time
@@ -54,15 +53,15 @@ from .config import AUTO, Config, ConfigError, load_config, parse_config
 from .io import runfiles as rf
 from .io.checkpoint import Checkpoint, read_checkpoint, write_checkpoint, write_diagnostic
 from .io.h5md import TrajectoryWriter, count_rows, read_trajectory
+from .io.lock import LOCK_FILES, RunDirLock, RunDirLocked
+from .io.resources import budget_problem
+from .io.runheader import fmt_m, run_parameters, write_header
 
-__all__ = ["RunFailed", "RunResult", "RunSetupError", "default_out_dir", "load_result", "run"]
+__all__ = ["RunFailed", "RunInterrupted", "RunResult", "RunSetupError", "default_out_dir",
+           "load_result", "run"]
 
 #: Config keys that may differ between a run and its resumption (they do not change results).
 RESUME_IGNORED_KEYS = ("output.checkpoint_every", "run.threads")
-
-#: Guess of the relaxation iterations per recorded depth, per lattice row (for the wall-time
-#: estimate only: a relaxation's information has to cross the domain).
-ITERATIONS_PER_SIDE = 12.0
 
 #: Seconds between the plain progress lines (when stderr is not a terminal).
 PROGRESS_LINE_EVERY = 10.0
@@ -85,6 +84,15 @@ class RunFailed(RuntimeError):
     def __init__(self, message: str, out_dir: Path | None = None):
         self.out_dir = out_dir
         super().__init__(" ".join(str(message).split()))
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a run. ``resumable``: a checkpoint is in ``out_dir``, so
+    ``--resume`` continues the run; otherwise nothing can be resumed yet."""
+
+    def __init__(self, out_dir: Path | None, resumable: bool):
+        self.out_dir, self.resumable = out_dir, bool(resumable)
+        super().__init__("interrupted")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -268,51 +276,6 @@ def config_difference(stored: dict, current: dict,
     return None
 
 
-def _versions() -> dict:
-    import h5py
-    import numba
-
-    return {"mdfilm": __version__, "numba": numba.__version__, "numpy": np.__version__,
-            "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version,
-            "python": platform.python_version()}
-
-
-def _fmt_m(x: float) -> str:
-    if not np.isfinite(x):
-        return "nan"
-    ax = abs(x)
-    if ax >= 1e-3 or ax == 0:
-        return f"{x * 1e3:.4g} mm"
-    if ax >= 1e-6:
-        return f"{x * 1e6:.4g} um"
-    return f"{x:.4g} m"
-
-
-def _memory_estimate(sim) -> tuple[float, float]:
-    """(bytes per particle, total bytes): the arrays of the system, its terms, the lattice and
-    the integrator's work arrays, plus one trajectory frame."""
-    seen: set[int] = set()
-    total = 0
-
-    def add(a):
-        nonlocal total
-        if isinstance(a, np.ndarray) and id(a) not in seen:
-            seen.add(id(a))
-            total += a.nbytes
-
-    sys_ = sim.system
-    total += int(sys_.memory_bytes())  # its arrays, its terms', the fused plan
-    lat = sim.scene.lattice
-    for v in vars(lat).values():
-        add(v)
-    n = sys_.n
-    total += 2 * n * 3 * 8    # the integrator's velocity/force work arrays
-    total += 2 * n * 3 * 8    # the trajectory frame and the last good state
-    if sys_.has("contact") and not len(sys_.term("contact").nlist.pairs):
-        total += 12 * int(sim.scene.lattice.n_sheet) * 16  # the neighbour list, once built
-    return total / max(n, 1), float(total)
-
-
 # ---------------------------------------------------------------------------------------------
 # Progress
 # ---------------------------------------------------------------------------------------------
@@ -416,7 +379,10 @@ def run(config_or_path, out=None, overwrite: bool = False, resume: bool = False,
     return _Run(config_or_path, out, overwrite, resume, quiet, progress, log, threads).execute()
 
 
-class _Run:
+class _RunSetup:
+    """The part of a run before anything is computed: arguments, the lock, the checks, the
+    memory budget, the log."""
+
     def __init__(self, config_or_path, out, overwrite, resume, quiet, progress, log, threads):
         self.t_start = _time.perf_counter()
         if isinstance(config_or_path, Config):
@@ -425,13 +391,10 @@ class _Run:
         else:
             self.config_path = Path(config_or_path)
             self.cfg = load_config(self.config_path)
-        self.overwrite = bool(overwrite)
-        self.resume = bool(resume)
-        self.quiet = bool(quiet)
+        self.overwrite, self.resume, self.quiet = bool(overwrite), bool(resume), bool(quiet)
         self.progress_mode = progress
         self.user_log = log
         self.threads_arg = threads
-        self._temp_out = False
         if out is not None:
             self.out = Path(out)
         elif self.config_path is not None:
@@ -442,6 +405,8 @@ class _Run:
         self.log: rf.RunLog | None = None
         self.csv: rf.ForceCSV | None = None
         self.traj: TrajectoryWriter | None = None
+        self.lock: RunDirLock | None = None
+        self._made_out = False
         self.good = None          # (state, n_records, n_frames) after the last written record
         self.ck_records = -1      # records in the last checkpoint written
         self.rows: list[dict] = []
@@ -480,6 +445,44 @@ class _Run:
         for m in pending:
             self._sim_log(m)
 
+    # ------------------------------------------------------------------ the lock
+    def _lock(self) -> None:
+        """Take the run directory's lock (made first when absent) for the run's whole life."""
+        out = self.out
+        if out is None or (out.exists() and not out.is_dir()):
+            return  # refused by _check_out
+        if not out.exists():
+            if self.resume:
+                return  # refused by _check_out
+            try:
+                out.mkdir(parents=True)
+            except OSError as e:
+                raise RunSetupError(f"--out {out}: cannot create the directory "
+                                    f"({e.strerror or type(e).__name__})", "--out") from None
+            self._made_out = True
+        self.lock = RunDirLock(out)
+        try:
+            warning = self.lock.acquire()
+        except RunDirLocked as e:
+            self.lock = None
+            raise RunSetupError(str(e), "--out") from None
+        except OSError as e:
+            self.lock = None
+            raise RunSetupError(f"--out {out}: cannot write in the directory "
+                                f"({e.strerror or type(e).__name__})", "--out") from None
+        if warning:
+            self.pending_log.append("warning: " + warning)
+
+    def _unlock(self, refused: bool = False) -> None:
+        if self.lock is not None:
+            self.lock.release(tidy=refused)  # a refused run leaves no trace
+            self.lock = None
+        if refused and self._made_out:
+            try:
+                self.out.rmdir()
+            except OSError:
+                pass
+
     # ------------------------------------------------------------------ checks (no files)
     def _check_threads(self) -> None:
         import numba
@@ -495,6 +498,15 @@ class _Run:
             raise RunSetupError(f"--threads = {t}: expected an integer in [0, {limit}] "
                                 f"(0 = all cores; numba can use {limit} here)", "--threads")
 
+    def _check_budget(self) -> None:
+        """Refuse, before allocating, a run that does not fit in the memory it may use."""
+        nx, ny = self.cfg.lattice_shape
+        p = self.cfg.protocol
+        n_rec = 2 * p.n_depths - 1 if p.unload else p.n_depths
+        problem = budget_problem(nx * ny, n_rec, (nx, ny))
+        if problem:
+            raise RunSetupError(problem, "config")
+
     def _check_out(self) -> Checkpoint | None:
         if self.out is None:
             if self.resume:
@@ -508,26 +520,31 @@ class _Run:
         if out.exists() and not out.is_dir():
             raise RunSetupError(f"--out {out}: exists and is not a directory", "--out")
         if self.resume:
-            ckp = out / rf.CHECKPOINT
-            if not out.is_dir():
-                raise RunSetupError(f"--resume: {out} does not exist (nothing to resume)",
-                                    "--resume")
-            if not ckp.is_file():
-                raise RunSetupError(f"--resume: no {rf.CHECKPOINT} in {out} (nothing to "
-                                    "resume; start the run again, with --overwrite if the "
-                                    "directory is not empty)", "--resume")
-            try:
-                ck = read_checkpoint(ckp)
-            except Exception as e:
-                raise RunSetupError(f"--resume: cannot read {ckp}: "
-                                    f"{type(e).__name__}: {e}", "--resume") from None
-            self._check_same_config(ck)
-            return ck
-        if out.is_dir() and any(out.iterdir()) and not self.overwrite:
+            return self._resume_checkpoint()
+        if out.is_dir() and not self.overwrite and \
+                any(p.name not in LOCK_FILES for p in out.iterdir()):
             raise RunSetupError(f"--out {out}: the directory exists and is not empty; use "
                                 "--overwrite to replace its run files or --resume to continue "
                                 "the run in it", "--out")
         return None
+
+    def _resume_checkpoint(self) -> Checkpoint:
+        out = self.out
+        ckp = out / rf.CHECKPOINT
+        if not out.is_dir():
+            raise RunSetupError(f"--resume: {out} does not exist (nothing to resume)",
+                                "--resume")
+        if not ckp.is_file():
+            raise RunSetupError(f"--resume: no {rf.CHECKPOINT} in {out} (nothing to "
+                                "resume; start the run again, with --overwrite if the "
+                                "directory is not empty)", "--resume")
+        try:
+            ck = read_checkpoint(ckp)
+        except Exception as e:
+            raise RunSetupError(f"--resume: cannot read {ckp}: "
+                                f"{type(e).__name__}: {e}", "--resume") from None
+        self._check_same_config(ck)
+        return ck
 
     def _check_same_config(self, ck: Checkpoint) -> None:
         try:
@@ -569,65 +586,6 @@ class _Run:
                                 f"{ck.n_records}", "--resume")
         return src
 
-    # ------------------------------------------------------------------ main
-    def execute(self) -> RunResult:
-        from .scene import Scene
-        from .simulation import Simulation
-
-        self._check_threads()
-        ck = self._check_out()
-        if ck is not None and ck.finished and self._finished():
-            res = load_result(self.out)
-            res.already_finished = True
-            if self.user_log is not None:
-                self.user_log(f"{self.out}: the run has already finished; nothing to do")
-            return res
-
-        cfg = self.cfg
-        scene = Scene.from_config(cfg)
-        if self.threads_arg is not None:
-            threads = int(self.threads_arg)
-        elif ck is not None:
-            threads = ck.threads
-        else:
-            threads = int(cfg.run.threads)
-        system = scene.build_system(threads=threads or None)
-        # the Simulation refuses an explicit dt above this scene's stability limit (ConfigError)
-        sim = Simulation(scene, system=system, log=self._sim_log)
-        self._check_dt(sim)
-        self.scene, self.sim = scene, sim
-        src = self._resume_source(ck, scene.lattice.n) if ck is not None else None
-
-        # ---- every check has passed: from here on, files are written
-        if self.out is None:
-            self.out = Path(tempfile.mkdtemp(prefix="mdfilm_run_"))
-            self._temp_out = True
-        removed = []
-        if self.overwrite and self.out.is_dir():
-            removed = rf.remove_run_files(self.out)
-        self.out.mkdir(parents=True, exist_ok=True)
-        self._open_log(append=ck is not None)
-        if ck is not None:
-            self.log.file_only("=" * 78)
-            self.log.line(f"resuming {self.out} from its checkpoint: {ck.n_records} records, "
-                          f"{ck.n_frames} frames")
-        if removed:
-            self.log.line(f"--overwrite: removed {', '.join(removed)} from {self.out}")
-        try:
-            self._header(ck)
-            self._open_writers(ck, src)
-        except BaseException as e:
-            self._close_writers()
-            self.log.file_only(traceback.format_exc())
-            msg = " ".join(f"{type(e).__name__}: {e}".split())
-            self.log.line(f"run failed before it started: {msg}")
-            self.log.close()
-            if isinstance(e, (KeyboardInterrupt, SystemExit)):
-                raise
-            raise RunFailed(f"{msg} (before the run started; traceback in "
-                            f"{self.path(rf.RUN_LOG)})", self.out) from e
-        return self._loop(ck)
-
     def _check_dt(self, sim) -> None:
         ig = self.cfg.integrator
         if ig.dt != AUTO and sim.dt >= sim.dt_limit and not ig.allow_unstable_dt:
@@ -638,185 +596,95 @@ class _Run:
                               hint='use dt = "auto" or set integrator.allow_unstable_dt = true',
                               source=self.cfg.source)
 
-    # ------------------------------------------------------------------ header
-    def _header(self, ck: Checkpoint | None) -> None:
-        import numba
+    def _build(self, ck: Checkpoint | None):
+        """The scene, the system and the simulation (the first allocations)."""
+        from .scene import Scene
+        from .simulation import Simulation
 
-        cfg, scene, sim, L = self.cfg, self.scene, self.sim, self.log
-        units = scene.units
-        lat = scene.lattice
-        v = _versions()
-        L.line(f"mdfilm {v['mdfilm']}: run of {self.config_path or '<config object>'} -> "
-               f"{self.out}")
-        L.line(f"  python {v['python']}, numpy {v['numpy']}, numba {v['numba']}, h5py "
-               f"{v['h5py']} (HDF5 {v['hdf5']}), on {platform.node()} pid {os.getpid()}")
-        for w in cfg.warnings:
-            L.warning(w)
-        from .presets import describe as _describe_preset
-
-        for ln in _describe_preset(cfg):
-            L.line(ln)
-
-        # a few force evaluations: compiles (or loads) the kernels, times them, and makes
-        # numba.threading_layer() valid (it is only defined after a parallel kernel ran)
-        L.line("evaluating the forces (the first run of a fresh install compiles the kernels, "
-               "~30 s)...")
-        pos = sim.system.pos.copy()
-        scratch = np.zeros_like(pos)
-        t0 = _time.perf_counter()
-        sim.system.compute(pos, scratch)
-        t_first = _time.perf_counter() - t0
-        n_eval = 3
-        t0 = _time.perf_counter()
-        for _ in range(n_eval):
-            sim.system.compute(pos, scratch)
-        t_force = (_time.perf_counter() - t0) / n_eval
-        try:
-            layer = numba.threading_layer()
-        except Exception as e:  # pragma: no cover - "not initialised" on odd builds
-            layer = f"unknown ({e})"
-        self.threading_layer = layer
-        L.line(f"  threads: {sim.system.threads} (numba threading layer {layer}, "
-               f"NUMBA_NUM_THREADS = {numba.config.NUMBA_NUM_THREADS}); first evaluation "
-               f"{t_first:.2f} s, then {t_force * 1e3:.3g} ms per force evaluation")
-        if ck is not None and ck.threads != sim.system.threads:
-            L.warning(f"resuming with {sim.system.threads} threads, the checkpoint ran with "
-                      f"{ck.threads}: the force sums are split per thread, so the result will "
-                      "not be bit-identical to an uninterrupted run")
-        if cfg.run.threads and cfg.run.threads > sim.system.threads and \
-                self.threads_arg is None and ck is None:
-            L.warning(f"run.threads = {cfg.run.threads}: only {sim.system.threads} threads "
-                      "available")
-
-        # scales
-        try:
-            s = cfg.scales
-            ds = s.delta_star
-            L.line(f"  scales: l_c = {_fmt_m(s.capillary_length)}, l_curv = "
-                   f"{_fmt_m(s.curvature_length)}, eps = B rho g/gamma^2 = {s.bendability:.3g}"
-                   f", gamma/Y = {s.gamma_over_Y:.3g}, R/l_c = {s.R_over_lc:.3g}")
-            L.line(f"          delta_* = {_fmt_m(ds[0])} - {_fmt_m(ds[1])}, delta_** = "
-                   f"{_fmt_m(s.delta_2star)}, delta_*** = {_fmt_m(s.delta_3star)}; max depth "
-                   f"{_fmt_m(cfg.indenter.depth)} = {cfg.indenter.depth / s.curvature_length:.3g}"
-                   " l_curv")
-            self.scales = s
-        except (ImportError, AttributeError) as e:
-            L.line(f"  scales: theory unavailable ({type(e).__name__}: {e}); l_c = "
-                   f"{_fmt_m(cfg.capillary_length)}, l_curv = {_fmt_m(cfg.curvature_length)}")
-            self.scales = None
-        except Exception as e:  # a theory bug must not stop a run
-            L.line(f"  scales: theory unavailable ({type(e).__name__}: {e})")
-            self.scales = None
-
-        # the box and the particles
-        Lx, Ly = (float(x) * units.length for x in lat.box)
-        req = 2.0 * cfg.domain.half_width
-        L.line(f"  box: Lx x Ly = {_fmt_m(Lx)} x {_fmt_m(Ly)} (requested 2 half_width = "
-               f"{_fmt_m(req)}; lattice {lat.nx} x {lat.ny}, spacing a = "
-               f"{_fmt_m(units.length)}, periodic in x and y)")
-        L.line(f"  particles: {lat.n} ({lat.n_sheet} sheet, {lat.n - lat.n_sheet} liquid); "
-               f"film radius {_fmt_m(cfg.film.radius)} = {cfg.film.radius / units.length:.3g} a")
-        bpp, tot = _memory_estimate(sim)
-        L.line(f"  memory: ~{bpp:.0f} bytes/particle x {lat.n} = {rf.human_bytes(tot)}")
-        L.line(f"  units: length a = {units.length:.6g} m, energy gamma a^2 = "
-               f"{units.energy:.6g} J, force gamma a = {units.force:.6g} N (engine's reduced "
-               "units; every output is SI)")
-
-        # numerics
-        p = cfg.protocol
-        w = sim.system.omega_max()
-        L.line(f"  time step: dt = {sim.dt:.4g} tau ({'auto' if cfg.integrator.dt == AUTO else 'explicit'}"
-               f"), stability limit 2/omega_max = {sim.dt_limit:.4g} tau (omega_max = "
-               f"{w:.4g}/tau, omega_max dt = {w * sim.dt:.3g})")
-        n_rec = len(sim.schedule)
-        sched = np.asarray(sim.schedule[:sim.n_load]) * units.length
-        L.line(f"  protocol: {p.mode}, {n_rec} records ({sim.n_load} loading"
-               f"{', unloading' if p.unload else ''}), depths {_fmt_m(sched[0])} to "
-               f"{_fmt_m(sched[-1])} ({p.spacing_rule}); a frame every "
-               f"{cfg.output.trajectory_every} records; checkpoints every "
-               f"{cfg.output.checkpoint_every:g} s")
-        if p.mode == "dynamic":
-            ramp = (f" (speed_ramp: x depth/{_fmt_m(sched[0])} beyond {_fmt_m(sched[0])})"
-                    if p.speed_ramp else "")
-            L.line(f"  dynamics: speed {scene.speed():.4g} a/tau{ramp}, damping "
-                   f"{scene.damping():.4g}/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
+        scene = Scene.from_config(self.cfg)
+        if self.threads_arg is not None:
+            threads = int(self.threads_arg)
+        elif ck is not None:
+            threads = ck.threads
         else:
-            L.line(f"  relaxation: FIRE to max force < {p.relax_ftol:g} gamma a "
-                   f"(= {p.relax_ftol * units.force:.3g} N), at most {p.relax_max_iter} "
-                   "iterations per depth")
-        L.line(f"  indenter: radius {_fmt_m(cfg.indenter.radius)}, stiffness "
-               f"{scene.indenter_stiffness:.4g} gamma/a")
-        L.line("terms (ON/off and why):")
-        for ln in scene.describe():
-            L.line(ln)
+            threads = int(self.cfg.run.threads)
+        system = scene.build_system(threads=threads or None)
+        # the Simulation refuses an explicit dt above this scene's stability limit (ConfigError)
+        sim = Simulation(scene, system=system, log=self._sim_log)
+        self._check_dt(sim)
+        self.scene, self.sim = scene, sim
 
-        # the wall-time estimate
-        per_iter = t_force * 1.2
-        if p.mode == "dynamic":
-            travel = scene.max_depth
-            if p.speed_ramp and 0 < sim.schedule[0] < travel:  # the ramp's coordinate u(depth)
-                travel = sim.schedule[0] * (1.0 + np.log(travel / sim.schedule[0]))
-            steps = travel / max(scene.speed() * sim.dt, 1e-300)
-            steps *= 2.0 if p.unload else 1.0
-            iters = steps + ITERATIONS_PER_SIDE * max(lat.nx, lat.ny)
-        else:
-            iters = ITERATIONS_PER_SIDE * max(lat.nx, lat.ny) * (n_rec + 1)
+
+class _Run(_RunSetup):
+    """One run: the setup, the writers, the loop, the checkpoints, the failure and the end."""
+
+    # ------------------------------------------------------------------ main
+    def execute(self) -> RunResult:
+        self._check_threads()
+        self._check_budget()
+        self._lock()
+        try:
+            ck = self._setup()
+        except BaseException:
+            self._unlock(refused=True)
+            raise
+        if isinstance(ck, RunResult):  # a finished run, nothing to resume
+            self._unlock()
+            return ck
+        try:
+            return self._start(ck)
+        finally:
+            self._unlock()
+
+    def _setup(self):
+        """Every check (nothing written yet): the checkpoint to resume from, or the result
+        of a finished run."""
+        ck = self._check_out()
+        if ck is not None and ck.finished and self._finished():
+            res = load_result(self.out)
+            res.already_finished = True
+            if self.user_log is not None:
+                self.user_log(f"{self.out}: the run has already finished; nothing to do")
+            return res
+        self._build(ck)
+        self.src = self._resume_source(ck, self.scene.lattice.n) if ck is not None else None
+        return ck
+
+    def _start(self, ck: Checkpoint | None) -> RunResult:
+        # ---- every check has passed: from here on, files are written
+        if self.out is None:
+            self.out = Path(tempfile.mkdtemp(prefix="mdfilm_run_"))
+        removed = []
+        if self.overwrite and self.out.is_dir():
+            removed = rf.remove_run_files(self.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._open_log(append=ck is not None)
         if ck is not None:
-            done = ck.n_records / max(n_rec, 1)
-            iters *= max(0.0, 1.0 - done)
-        self.est_wall = iters * per_iter
-        L.line(f"estimated wall time: ~{rf.human_seconds(self.est_wall)} (rough: "
-               f"{t_force * 1e3:.3g} ms per force evaluation x ~{iters:.3g} "
-               f"{'steps' if p.mode == 'dynamic' else 'relaxation iterations (a guess)'})")
-        L.line("force.csv columns: " + ",".join(rf.force_columns(scene.active)) + " (SI; time "
-               + ("= reduced time t/tau)" if p.mode == "dynamic"
-                  else "= cumulative relaxation count)"))
+            self.log.file_only("=" * 78)
+            mid = str(ck.state.get("mid_kind", "")) if ck.state.get("mid_kind") else ""
+            self.log.line(f"resuming {self.out} from its checkpoint: {ck.n_records} records, "
+                          f"{ck.n_frames} frames" + (f" (inside a depth: {_MID_NAMES[mid]}, "
+                                                     f"step {ck.state['step']})" if mid else ""))
+        if removed:
+            self.log.line(f"--overwrite: removed {', '.join(removed)} from {self.out}")
+        try:
+            write_header(self, ck)
+            self._open_writers(ck, self.src)
+        except BaseException as e:
+            self._close_writers()
+            self.log.file_only(traceback.format_exc())
+            msg = " ".join(f"{type(e).__name__}: {e}".split())
+            self.log.line(f"run failed before it started: {msg}")
+            self.log.close()
+            if isinstance(e, KeyboardInterrupt):
+                raise RunInterrupted(self.out, self.path(rf.CHECKPOINT).exists()) from e
+            if isinstance(e, SystemExit):
+                raise
+            raise RunFailed(f"{msg} (before the run started; traceback in "
+                            f"{self.path(rf.RUN_LOG)})", self.out) from e
+        return self._loop(ck)
 
     # ------------------------------------------------------------------ writers
-    def _parameters(self) -> dict:
-        cfg, scene, sim = self.cfg, self.scene, self.sim
-        units = scene.units
-        lat = scene.lattice
-        num = {"mode": cfg.protocol.mode, "dt_tau": sim.dt, "dt_limit_tau": sim.dt_limit,
-               "omega_max_per_tau": sim.system.omega_max(), "threads": sim.system.threads,
-               "threading_layer": str(getattr(self, "threading_layer", "unknown")),
-               "n_records_planned": len(sim.schedule), "n_load": sim.n_load,
-               "trajectory_every": cfg.output.trajectory_every,
-               "indenter_stiffness_gamma_per_a": scene.indenter_stiffness,
-               "n_particles": lat.n, "n_sheet": lat.n_sheet, "nx": lat.nx, "ny": lat.ny,
-               "box_Lx_m": float(lat.box[0]) * units.length,
-               "box_Ly_m": float(lat.box[1]) * units.length,
-               "requested_width_m": 2.0 * cfg.domain.half_width,
-               "time_meaning": ("reduced time t/tau" if cfg.protocol.mode == "dynamic"
-                                else "cumulative relaxation count")}
-        if cfg.protocol.mode == "dynamic":
-            num.update(speed_a_per_tau=scene.speed(), damping_per_tau=scene.damping())
-        params = {
-            "config_toml": cfg.to_toml(),
-            "config": _flatten(cfg.to_dict()),
-            "versions": _versions(),
-            "units": {"length_m": units.length, "energy_J": units.energy,
-                      "force_N": units.force, "volume_m3": units.volume,
-                      "tension_N_per_m": units.tension,
-                      "note": "one reduced unit in SI: lengths in a, energies in gamma a^2, "
-                              "forces in gamma a; every dataset here is SI"},
-            "terms": {name: f"{'ON' if d.on else 'off'}: {d.reason}"
-                      for name, d in scene.decisions.items()},
-            "active_terms": np.array(scene.active, dtype=object),
-            "numerics": num,
-        }
-        s = getattr(self, "scales", None)
-        if s is not None:
-            sc = {}
-            for k in ("capillary_length", "curvature_length", "bendability", "gamma_over_Y",
-                      "R_over_lc", "delta_2star", "delta_3star", "plateau_IV"):
-                if hasattr(s, k):
-                    sc[k] = float(getattr(s, k))
-            if hasattr(s, "delta_star"):
-                sc["delta_star_low"], sc["delta_star_high"] = map(float, s.delta_star)
-            params["scales"] = sc
-        return params
-
     def _open_writers(self, ck: Checkpoint | None, src: Path | None) -> None:
         scene, sim, cfg = self.scene, self.sim, self.cfg
         units = scene.units
@@ -833,7 +701,7 @@ class _Run:
             connectivity={"bonds": lat.sheet_bonds, "liquid_bonds": lat.liquid_bonds,
                           "triangles": lat.triangles, "hinges": lat.hinges},
             columns=self.columns, energy_columns=[f"e_{t}" for t in scene.active],
-            parameters=self._parameters(), velocity=dynamic,
+            parameters=run_parameters(self, _flatten), velocity=dynamic,
             time_unit=("reduced time t/tau" if dynamic else "cumulative relaxation count"),
             creator_version=__version__)
         if ck is None:
@@ -878,7 +746,18 @@ class _Run:
                                - self.t_start})
         self.ck_records = n_records
         self.last_ck = _time.perf_counter()
-        self.log.file_only(f"checkpoint: {n_records} records, {n_frames} frames")
+        mid = state.get("mid_kind")
+        self.log.file_only(f"checkpoint: {n_records} records, {n_frames} frames"
+                           + (f", inside a depth ({_MID_NAMES[mid]}, step {state['step']})"
+                              if mid else ""))
+
+    def _on_progress(self, sim, mid: Callable[[], dict]) -> None:
+        """Every ~100 iterations/steps inside a depth: a checkpoint when it is due."""
+        if _time.perf_counter() - self.last_ck < self.cfg.output.checkpoint_every:
+            return
+        state = sim.state()
+        state.update(mid())
+        self._checkpoint(state, len(sim.records), self.n_frames)
 
     def _on_record(self, sim, rec) -> None:
         units = self.scene.units
@@ -929,6 +808,7 @@ class _Run:
         self.last_ck = _time.perf_counter()
         n_done = ck.n_records if ck is not None else 0
         self.prog = _Progress(self._progress_mode(), len(sim.schedule), n_done, L)
+        sim.on_progress = self._on_progress
         try:
             if not sim.relaxed:
                 L.line("relaxing the flat start...")
@@ -940,8 +820,10 @@ class _Run:
             L.line(f"indenting: {len(sim.schedule) - sim.index} records to go")
             sim.run(on_record=self._on_record)
             self.prog.close()
+            sim.on_progress = None
             self._checkpoint(sim.state(), len(sim.records), self.n_frames)
         except BaseException as e:
+            sim.on_progress = None
             self.prog.close()
             self._fail(e)
             raise AssertionError("unreachable")  # pragma: no cover
@@ -950,7 +832,7 @@ class _Run:
     def _fail(self, e: BaseException):
         from .simulation import StopRun
 
-        sim, L, units = self.sim, self.log, self.scene.units
+        L = self.log
         tb = traceback.format_exc()
         interrupted = isinstance(e, KeyboardInterrupt)
         if isinstance(e, StopRun):
@@ -962,6 +844,22 @@ class _Run:
         msg = " ".join(msg.split())
         L.file_only(f"error: {msg}")
         L.file_only(tb)
+        kept = self._keep_state(e, msg, tb)
+        self._close_writers()
+        L.line(f"run failed: {msg}; kept {', '.join(kept) or 'nothing'}; the traceback is in "
+               f"{rf.RUN_LOG}")
+        L.close()
+        if interrupted:
+            raise RunInterrupted(self.out, self.path(rf.CHECKPOINT).exists()) from e
+        hint = f" (last good state in {self.out / rf.CHECKPOINT}; traceback in " \
+               f"{self.out / rf.RUN_LOG})" if self.good is not None else \
+               f" (traceback in {self.out / rf.RUN_LOG})"
+        raise RunFailed(msg + hint, self.out) from e
+
+    def _keep_state(self, e: BaseException, msg: str, tb: str) -> list[str]:
+        """After a failure: diagnostic.h5 (the state it failed in) and the last good
+        checkpoint, unless a later one (inside a depth) is already written."""
+        sim, L, units = self.sim, self.log, self.scene.units
         kept = []
         try:
             arrays = {"position_m": sim.system.pos * units.length,
@@ -986,16 +884,9 @@ class _Run:
                 kept.append(f"{rf.CHECKPOINT} ({self.good[1]} records)")
             except Exception as e2:  # pragma: no cover
                 L.file_only(f"could not write {rf.CHECKPOINT}: {e2}")
-        self._close_writers()
-        L.line(f"run failed: {msg}; kept {', '.join(kept) or 'nothing'}; the traceback is in "
-               f"{rf.RUN_LOG}")
-        L.close()
-        if interrupted:
-            raise e
-        hint = f" (last good state in {self.out / rf.CHECKPOINT}; traceback in " \
-               f"{self.out / rf.RUN_LOG})" if self.good is not None else \
-               f" (traceback in {self.out / rf.RUN_LOG})"
-        raise RunFailed(msg + hint, self.out) from e
+        elif self.path(rf.CHECKPOINT).exists():
+            kept.append(f"{rf.CHECKPOINT} (inside the flat relaxation)")
+        return kept
 
     def _finish(self) -> RunResult:
         sim, L, units = self.sim, self.log, self.scene.units
@@ -1009,7 +900,7 @@ class _Run:
         wall = _time.perf_counter() - self.t_start
         last = self.rows[-1] if self.rows else None
         L.line(f"done: {len(self.rows)} records, {self.n_frames} frames in {rf.human_seconds(wall)}"
-               + (f"; last depth {_fmt_m(last['depth'])}, force {last['force'] * 1e3:.4g} mN"
+               + (f"; last depth {fmt_m(last['depth'])}, force {last['force'] * 1e3:.4g} mN"
                   if last else ""))
         for name in (rf.FORCE_CSV, rf.TRAJECTORY, rf.RUN_LOG, rf.CHECKPOINT):
             L.file_only(f"  wrote {self.out / name}")
@@ -1019,3 +910,6 @@ class _Run:
                                     sheet=self.scene.lattice.is_sheet.copy(), out_dir=self.out,
                                     wall_time=wall, config=self.cfg, scene=self.scene)
 
+
+#: What a mid-depth checkpoint interrupted (its state's ``mid_kind``).
+_MID_NAMES = {"flat": "the flat relaxation", "qs": "a relaxation", "dyn": "the dynamics"}

@@ -107,6 +107,12 @@ class Simulation:
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
         self.warnings: list[str] = []
+        # mid-depth checkpoints (mdfilm.run): on_progress(sim, mid) is offered every ~100
+        # iterations/steps; sim.state() | mid() is then a resumable state (restore() keeps
+        # its mid_* entries in _mid until the interrupted loop picks them up)
+        self.on_progress = None
+        self._mid_ctx: dict = {}
+        self._mid: dict = {}
         self.dt, self.dt_limit = scene.time_step(self.system)
         ic = self.cfg.integrator
         if ic.dt != "auto" and self.dt >= self.dt_limit:
@@ -228,16 +234,39 @@ class Simulation:
         if p.preconditioner == "block_jacobi":
             return PreconditionedFIRE(self.forces, self.system, self.system.pos,
                                       ftol=p.relax_ftol, max_iter=p.relax_max_iter,
-                                      extra_stop=archimedes_ok)
+                                      extra_stop=archimedes_ok, progress=self._offer_fire)
         return FIRE(self.forces, self.system.pos, mass=self.system.mass,
                     dt=0.5 / w, dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
-                    max_iter=p.relax_max_iter, extra_stop=archimedes_ok)
+                    max_iter=p.relax_max_iter, extra_stop=archimedes_ok,
+                    progress=self._offer_fire)
+
+    def _offer_fire(self, snapshot) -> None:
+        """A minimiser's progress call: offer a mid-depth checkpoint."""
+        if self.on_progress is not None:
+            self.on_progress(self, lambda: {**self._mid_ctx, **{
+                f"mid_fire_{k}": v for k, v in snapshot().items()}})
+
+    def _take_mid(self, kind: str) -> dict | None:
+        """The interrupted loop's state of a restored mid-depth checkpoint, once."""
+        if self._mid.get("mid_kind") != kind:
+            return None
+        mid, self._mid = self._mid, {}
+        return mid
+
+    def _resume_fire(self, fire, mid: dict):
+        """Finish the minimisation a mid-depth checkpoint interrupted."""
+        snap = {k[9:]: v for k, v in mid.items() if k.startswith("mid_fire_")}
+        return fire.minimize(resume=snap)
 
     def relax_flat(self) -> None:
         """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)
         with the indenter just touching, then seed the imperfection."""
-        self.indenter.depth = 0.0
-        res = self._fire().minimize()
+        mid = self._take_mid("flat")
+        if mid is None:
+            self.indenter.depth = 0.0
+        self._mid_ctx = {"mid_kind": "flat"}
+        fire = self._fire()
+        res = fire.minimize() if mid is None else self._resume_fire(fire, mid)
         self.step += res.n_iter
         self.time += res.n_iter
         self.log(f"flat relaxation: {res.n_iter} iterations, max force {res.fmax:.2e} "
@@ -304,13 +333,19 @@ class Simulation:
         sphere, the move is split in halves, each relaxed (unrecorded)."""
         n_iter = 0
         max_move = MAX_MOVE * self.indenter.radius
+        mid = self._take_mid("qs")
+        if mid is not None:  # a mid-depth checkpoint: finish its relaxation, then go on
+            n_iter = int(mid["mid_n_iter"]) + self._minimize(fire, mid)
+            if mid["mid_final"]:
+                res = self._last_fire
+                return self.measure(res.fmax, res.converged, n_iter)
         while True:
             d0 = self.indenter.depth
             step = target - d0
             if abs(step) > max_move:
                 # too far for one move: relax at an intermediate depth first (unrecorded)
                 part = max_move * np.sign(step)
-                n_iter += self._relax_to(fire, d0 + part, self._predict(part))
+                n_iter += self._relax_to(fire, d0 + part, self._predict(part), n_iter)
                 continue
             pred = self._predict(step)
             self.indenter.depth = target
@@ -318,8 +353,8 @@ class Simulation:
             self.indenter.depth = d0
             if ok or abs(step) < 1e-3:
                 break
-            n_iter += self._relax_to(fire, d0 + 0.5 * step, self._predict(0.5 * step))
-        n_iter += self._relax_to(fire, target, pred)
+            n_iter += self._relax_to(fire, d0 + 0.5 * step, self._predict(0.5 * step), n_iter)
+        n_iter += self._relax_to(fire, target, pred, n_iter, final=True)
         res = self._last_fire
         return self.measure(res.fmax, res.converged, n_iter)
 
@@ -353,13 +388,19 @@ class Simulation:
         d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
         return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
-    def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray) -> int:
+    def _relax_to(self, fire: FIRE, depth: float, pred: np.ndarray, n_before: int = 0,
+                  final: bool = False) -> int:
         """Relax at ``depth`` from the predicted state ``pred``; the state before (an
-        equilibrium at the probe's current depth) is kept for the next prediction."""
+        equilibrium at the probe's current depth) is kept for the next prediction.
+        ``n_before`` iterations of this record came before; ``final``: the record's last."""
         self._prev_eq = (self.system.pos.copy(), self.indenter.depth)
         self.system.pos[:] = pred
         self.indenter.depth = depth
-        res = fire.minimize()
+        self._mid_ctx = {"mid_kind": "qs", "mid_n_iter": int(n_before), "mid_final": final}
+        return self._minimize(fire)
+
+    def _minimize(self, fire: FIRE, mid: dict | None = None) -> int:
+        res = fire.minimize() if mid is None else self._resume_fire(fire, mid)
         self._last_fire = res
         self.step += res.n_iter
         self.time += res.n_iter
@@ -407,12 +448,16 @@ class Simulation:
         down = self.index < self.n_load
         if not down and self._dyn_start[2] > 0:  # turn the probe around
             self._dyn_start = (integ.step_count, self.indenter.depth, -1.0)
-        n = 0
+        mid = self._take_mid("dyn")
+        n = 0 if mid is None else int(mid["mid_n"])
         while (self.indenter.depth < target) if down else (self.indenter.depth > target):
             integ.step()
             n += 1
             if n % GUARD_EVERY == 0:
                 self._guard_dynamics(integ)
+                if self.on_progress is not None:  # offer a mid-depth checkpoint
+                    self.step, self.time = integ.step_count, integ.step_count * self.dt
+                    self.on_progress(self, lambda: {"mid_kind": "dyn", "mid_n": n})
         self.step = integ.step_count
         self.time = self.step * self.dt
         return self.measure(self.max_force(), False, n)
@@ -532,3 +577,4 @@ class Simulation:
             s0, d0, sign = np.asarray(st["dyn_start"], dtype=np.float64)
             self._dyn_start = (int(s0), float(d0), float(sign))
         self.records = list(records)
+        self._mid = {k: v for k, v in st.items() if k.startswith("mid_")}

@@ -82,9 +82,12 @@ def test_kill_and_resume_is_bit_identical(tmp_path):
     # resume, and compare with the uninterrupted run
     proc = run_cli("run", cfg, "--out", out, "--resume", "--quiet")
     assert proc.returncode == 0, proc.stderr
+    # the killed run's lock record was stale (its pid is dead): taken over, and said so
+    assert "took over the stale lock of pid" in proc.stderr, proc.stderr
     assert reference.wait(timeout=600) == 0, reference.stderr.read()
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["checkpoint.h5", "force.csv", "run.log", "trajectory.h5"], names
+    assert names == [".mdfilm.lock", "checkpoint.h5", "force.csv", "run.log",
+                     "trajectory.h5"], names
     assert (out / "force.csv").read_bytes() == (ref / "force.csv").read_bytes()
     a, b = _datasets(out / "trajectory.h5"), _datasets(ref / "trajectory.h5")
     assert sorted(a) == sorted(b)

@@ -185,8 +185,9 @@ def good_run(tmp_path_factory):
 
 def test_good_run(good_run):
     cfg, out, proc = good_run
-    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.h5", "force.csv", "run.log",
-                                                     "trajectory.h5"]
+    # (.mdfilm.lock: the run directory's OS lock file, empty, kept: mdfilm.io.lock)
+    assert sorted(p.name for p in out.iterdir()) == [".mdfilm.lock", "checkpoint.h5",
+                                                     "force.csv", "run.log", "trajectory.h5"]
     # --quiet: nothing on stdout; only the config's warnings on stderr
     assert proc.stdout == ""
     assert all(ln.startswith("warning: ") for ln in proc.stderr.splitlines())
@@ -247,8 +248,9 @@ def test_overwrite_replaces_only_run_files(good_run, tmp_path):
     res = CliRunner().invoke(cli, ["run", str(cfg), "--out", str(d), "--overwrite", "-q"])
     assert res.exit_code == 0, res.stderr
     assert (d / "notes.txt").read_text() == "mine"
-    assert sorted(p.name for p in d.iterdir()) == ["checkpoint.h5", "force.csv", "notes.txt",
-                                                   "run.log", "trajectory.h5"]
+    assert sorted(p.name for p in d.iterdir()) == [".mdfilm.lock", "checkpoint.h5",
+                                                   "force.csv", "notes.txt", "run.log",
+                                                   "trajectory.h5"]
     assert len(read_force_csv(d / "force.csv")["depth"]) == 4
     assert "--overwrite: removed" in (d / "run.log").read_text()
 
@@ -301,8 +303,8 @@ def test_failure_during_run_keeps_last_good_state(tmp_path, monkeypatch):
     line = _check_one_line(res, "injected failure for the test", warnings=True)
     assert "checkpoint.h5" in line and "run.log" in line
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["checkpoint.h5", "diagnostic.h5", "force.csv.partial", "run.log",
-                     "trajectory.h5.partial"]
+    assert names == [".mdfilm.lock", "checkpoint.h5", "diagnostic.h5", "force.csv.partial",
+                     "run.log", "trajectory.h5.partial"]
     log = (out / "run.log").read_text()
     assert "Traceback (most recent call last)" in log and "StopRun" in log
     with h5py.File(out / "checkpoint.h5", "r") as f:

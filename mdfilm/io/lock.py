@@ -86,6 +86,7 @@ class RunDirLock:
         self.dir = Path(directory)
         self.command = command
         self._lock = filelock.FileLock(str(self.dir / OS_LOCK))
+        self._new_file = not (self.dir / OS_LOCK).exists()
         self.held = False
 
     def acquire(self) -> str | None:
@@ -128,14 +129,18 @@ class RunDirLock:
         tmp.write_text(json.dumps(rec) + "\n", encoding="utf-8")
         os.replace(tmp, self.dir / OWNER)
 
-    def release(self) -> None:
+    def release(self, tidy: bool = False) -> None:
+        """Release the lock. ``tidy``: also remove the OS lock file when this lock made it
+        (a refused run leaves the directory as it found it; a contender never waits for the
+        lock, so it cannot be left holding the removed file's lock)."""
         if not self.held:
             return
         self.held = False
-        try:
-            (self.dir / OWNER).unlink()
-        except OSError:
-            pass
+        for name in (OWNER,) + ((OS_LOCK,) if tidy and self._new_file else ()):
+            try:
+                (self.dir / name).unlink()
+            except OSError:
+                pass
         self._lock.release()
 
 
