@@ -8,15 +8,47 @@ figures (``force.png``, ``stress.png``, ``profile.png``, ``energies.png``, ``she
 ``--export xyz`` adds ``analysis/frames.extxyz``. See :mod:`mdfilm.analysis.report`.
 
 Exit status: 0 on success; 2 with ``mdfilm: error: <one line>`` when DIR is not a run
-directory or an option is malformed; 1 when the analysis itself fails.
+directory, its force.csv is damaged, the output folder cannot be written or an option is
+malformed; 1 when the analysis itself fails. A directory that a live run is writing, or that
+a killed run left unfinished, is analysed as it is, with a one-line note on stderr.
 """
 from __future__ import annotations
 
+from pathlib import Path
 
 import click
 
 from ._errors import fail as _fail
 
+
+def _check_writable(out: Path) -> None:
+    """Exit 2 (one line naming --out) when the output folder cannot be written."""
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as e:
+        _fail(f"--out {out}: cannot write there ({e.strerror or type(e).__name__}); "
+              "pass --out a writable folder")
+
+
+def _state_note(directory: Path) -> str | None:
+    """One line when DIR is not a finished run: being written now, or left unfinished."""
+    from mdfilm.io import runfiles as rf
+    from mdfilm.io.lock import describe_owner, owner_state
+
+    state, owner = owner_state(directory)
+    if state == "live":
+        return (f"{directory} is being written by a live run ({describe_owner(owner)}): "
+                "analysing the records written so far")
+    final = (directory / rf.FORCE_CSV).is_file() and (directory / rf.TRAJECTORY).is_file()
+    if not final and (directory / (rf.FORCE_CSV + rf.PARTIAL)).is_file():
+        return (f"{directory} holds an unfinished run (killed, interrupted or failed: see its "
+                "run.log): analysing its partial results; 'mdfilm run CONFIG --out "
+                f"{directory} --resume' continues it")
+    return None
 
 
 
@@ -77,12 +109,20 @@ def analyze(directory, frames, export, out, no_pictures, quiet):
     from mdfilm.analysis.report import analyze_run
     from mdfilm.config import ConfigError
 
+    from mdfilm.io.runfiles import ForceCSVError
+
     log = (lambda s: None) if quiet else (lambda s: click.echo(s))
+    d = Path(directory)
+    if d.is_dir():
+        _check_writable(Path(out) if out is not None else d / "analysis")
+        note = _state_note(d)
+        if note:
+            click.echo(f"mdfilm: note: {note}", err=True)
     try:
         summary = analyze_run(directory, out=out, frames=frames,
                               export=[e for e in export.split(",") if e.strip()], log=log,
                               pictures=not no_pictures)
-    except NotARunDirectory as e:
+    except (NotARunDirectory, ForceCSVError) as e:
         _fail(str(e))
     except ConfigError as e:
         _fail(f"{directory}: the run's stored config is invalid: {e}")

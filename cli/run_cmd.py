@@ -32,8 +32,10 @@ its last checkpoint: continue it with --resume (same config), bit for bit.
 
 \b
 Exit status: 0 success (or nothing left to resume), 2 bad config or arguments (one line on
-stderr naming the key or option; nothing is written), 1 failure during the run (one line on
-stderr; traceback in run.log, last good state in checkpoint.h5, failing state in diagnostic.h5).
+stderr naming the key or option; nothing is written; also a run directory in use by another
+run, or a run that does not fit in memory), 1 failure during the run (one line on stderr;
+traceback in run.log, last good state in checkpoint.h5, failing state in diagnostic.h5),
+130 interrupted (Ctrl-C), 143 terminated (SIGTERM): the last checkpoint is kept.
 """
 
 
@@ -66,15 +68,27 @@ def run(config, out, overwrite, resume, quiet, threads):
         previous = None
     try:
         _run(config, out, overwrite, resume, quiet, threads)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         # (click would print "Aborted!"): one line, and the conventional 128 + signal status
         what = "terminated (SIGTERM)" if got else "interrupted"
-        raise OneLineError(f"{what}; the last good state is in the run directory's "
-                           "checkpoint.h5: continue with --resume",
+        raise OneLineError(f"{what}; {_after_interrupt(e, resume)}",
                            128 + (got[0] if got else signal.SIGINT)) from None
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _after_interrupt(e: KeyboardInterrupt, resume: bool) -> str:
+    """What to do next: --resume only when a checkpoint is there for it."""
+    out = getattr(e, "out_dir", None)
+    resumable = getattr(e, "resumable", None)
+    if resumable is None:  # interrupted before the run had its directory
+        resumable = resume  # (a resumption's checkpoint is still there, untouched)
+    if resumable:
+        return (f"the last good state is in {out or 'the run directory'}/checkpoint.h5: "
+                "continue with --resume")
+    return ("interrupted before the first checkpoint, so there is nothing to resume: start "
+            "the run again" + (" with --overwrite" if out is not None else ""))
 
 
 def _run(config, out, overwrite, resume, quiet, threads):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from mdfilm.config import parse_config
-from mdfilm.io.h5md import mdanalysis_universe
+from mdfilm.io.h5md import mdanalysis_reader, mdanalysis_universe
 from mdfilm.io.runfiles import read_force_csv
 from mdfilm.run import frame_due, load_result
 
@@ -60,7 +60,9 @@ def test_h5md_layout(run_dir):
         assert p["position/value"].dtype == np.float64
         assert p["position/value"].maxshape[0] is None and p["position/value"].chunks
         assert p["box/edges/value"].attrs["unit"] == b"m"
-        assert p["position/value"].attrs["mdfilm_unit"] == "m"
+        assert p["position/value"].attrs["unit"] == b"m"  # H5MD units module
+        for el in ("box/edges", "position"):
+            assert p[f"{el}/time"].attrs["unit"] == b"1"
         assert "velocity" not in p  # quasi-static: no velocities
         assert p["species"].shape == (N,)
         assert int((p["species"][...] == 1).sum()) == N_SHEET
@@ -155,8 +157,9 @@ def test_mdanalysis_reads_it(run_dir, csv):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         u = mdanalysis_universe(run_dir / "trajectory.h5")
-        # the same, spelled out
-        u2 = mda.Universe(str(run_dir / "trajectory.h5"), format="H5MD",
+        # the same, spelled out (the stock H5MD reader refuses the SI unit "m" the file now
+        # carries on position/value: mdanalysis_reader() is it, told "m" and "1")
+        u2 = mda.Universe(str(run_dir / "trajectory.h5"), format=mdanalysis_reader(),
                           topology_format="MINIMAL", n_atoms=N, convert_units=False)
     assert u.atoms.n_atoms == N and u2.trajectory.n_frames == len(FRAME_RECORDS)
     with h5py.File(run_dir / "trajectory.h5", "r") as f:

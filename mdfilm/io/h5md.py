@@ -35,19 +35,18 @@ Frames are written every ``output.trajectory_every`` records, starting with the 
 always for the last record. ``time`` is reduced time (dynamic mode) or the cumulative
 relaxation count (quasi-static mode), as in ``force.csv``.
 
-Units: every dataset with a dimension carries an H5MD ``unit`` attribute (fixed-length ASCII
-string: "m", "N", "J", "m3"), **except** ``position/value``, ``velocity/value`` and their
-``time`` datasets, which carry ``mdfilm_unit`` instead. MDAnalysis's H5MDReader (2.x) raises
-``RuntimeError`` on any ``unit`` there that is not in its own short table ("nm", "Angstrom",
-"ps", ...), and metres and the model's reduced time are not in it, even with
-``convert_units=False``; without the attribute it opens the file with ``convert_units=False``::
+Units (H5MD 1.1 units module, system "SI"): every dataset with a physical dimension carries
+a ``unit`` attribute (fixed-length ASCII): "m" (positions, box edges, depths, lengths), "N",
+"J", "m3"; dimensionless ones "1". Every ``time`` dataset is "1": the model's time is the
+reduced time t/tau of a fictitious dynamics (dynamic mode) or a count of relaxation iterations
+(quasi-static mode), which its ``mdfilm_unit`` attribute names; velocities are "m" per that
+time. MDAnalysis (2.x) opens the file in one line with :func:`mdanalysis_universe`::
 
-    import MDAnalysis as mda
-    u = mda.Universe("trajectory.h5", format="H5MD", topology_format="MINIMAL",
-                     n_atoms=n_particles, convert_units=False)   # positions in m, as stored
+    u = mdfilm.io.h5md.mdanalysis_universe("run/trajectory.h5")   # positions in m
 
-(``n_atoms`` because MDAnalysis's minimal topology parser picks the reader from the file
-extension and does not know ``.h5``); :func:`mdanalysis_universe` does exactly that.
+(its stock H5MD reader raises on any unit outside its short table -- "nm", "Angstrom",
+"ps", ... -- even with ``convert_units=False``; the helper passes a subclass that knows "m"
+and "1", and ``n_atoms``, which the minimal topology parser cannot count in a ``.h5`` file).
 
 The file is written with HDF5's SWMR mode (``libver="latest"``; all datasets created first,
 then appended and flushed frame by frame), so a run killed mid-way leaves a readable
@@ -56,6 +55,7 @@ open refuses a file that was not closed).
 """
 from __future__ import annotations
 
+import functools
 import getpass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -68,14 +68,16 @@ from .runfiles import column_unit
 H5MD_VERSION = (1, 1)
 GROUP = "particles/trajectory"
 
-#: Write the H5MD ``unit`` attribute on position/velocity (breaks MDAnalysis 2.x, see above).
-UNITS_ON_POSITIONS = False
-
 #: Observables written at the frame cadence (besides ``e_<term>``).
 FRAME_OBSERVABLES = ("depth", "force")
 FRAME_OBSERVABLES_AFTER = ("volume", "edge_radius")
 
-H5MD_UNIT = {"m": "m", "N": "N", "J": "J", "m^3": "m3", "1": None, "": None}
+#: H5MD unit strings (H5MD 1.1 units module, system "SI"); "1": dimensionless (a numeric
+#: factor alone), which is what the model's time is: the reduced time t/tau of a fictitious
+#: dynamics, or a count of relaxation iterations
+H5MD_UNIT = {"m": "m", "N": "N", "J": "J", "m^3": "m3", "1": "1", "": None}
+#: The unit of every ``time`` dataset (and ``mdfilm_unit`` says which reduced time it is).
+TIME_UNIT = "1"
 
 
 def _ascii(s: str) -> np.bytes_:
@@ -186,19 +188,16 @@ class TrajectoryWriter:
 
     # ------------------------------------------------------------------ layout
     def _element(self, parent: h5py.Group, name: str, shape: tuple, dtype="f8",
-                 unit: str | None = None, time_unit: str = "", chunk_rows: int | None = None,
-                 unit_attr: bool = True):
+                 unit: str | None = None, time_unit: str = "", chunk_rows: int | None = None):
         g = parent.create_group(name)
         g.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="i8")
         t = g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8")
+        _set_unit(t, TIME_UNIT)
         t.attrs["mdfilm_unit"] = time_unit
         rows = chunk_rows if chunk_rows is not None else (1 if shape else 1024)
         v = g.create_dataset("value", shape=(0,) + shape, maxshape=(None,) + shape,
                              chunks=(rows,) + shape, dtype=dtype)
-        if unit_attr:
-            _set_unit(v, unit)
-        elif unit:
-            v.attrs["mdfilm_unit"] = unit
+        _set_unit(v, unit)
         return g
 
     def _create(self, pos0, species, connectivity, parameters, time_unit, creator_version):
@@ -224,11 +223,11 @@ class TrajectoryWriter:
         box.attrs["boundary"] = np.array([b"periodic", b"periodic", b"none"], dtype="S8")
         e = self._element(box, "edges", (3,), unit="m", time_unit=time_unit, chunk_rows=256)
         e["value"].attrs["mdfilm_note"] = "z edge is nominal: 2 (max depth + indenter radius)"
-        self._element(p, "position", (n, 3), unit="m", time_unit=time_unit,
-                            unit_attr=UNITS_ON_POSITIONS)
+        self._element(p, "position", (n, 3), unit="m", time_unit=time_unit)
         if self.velocity:
-            self._element(p, "velocity", (n, 3), unit="m tau-1", time_unit=time_unit,
-                          unit_attr=False)
+            # m per unit of the (dimensionless) reduced time: "m" in SI
+            v = self._element(p, "velocity", (n, 3), unit="m", time_unit=time_unit)
+            v["value"].attrs["mdfilm_unit"] = "m per reduced time unit tau"
         sp = p.create_dataset("species", data=np.asarray(species, dtype=np.int32))
         sp.attrs["mdfilm_meaning"] = "1 = sheet (film), 0 = liquid surface"
 
@@ -255,9 +254,11 @@ class TrajectoryWriter:
                 dt = "i8" if col in ("step", "converged", "n_iter") else "f8"
                 ds = fc.create_dataset(col, shape=(0,), maxshape=(None,), chunks=(1024,),
                                        dtype=dt)
-                _set_unit(ds, column_unit(col))
                 if col == "time":
+                    _set_unit(ds, TIME_UNIT)
                     ds.attrs["mdfilm_unit"] = time_unit
+                else:
+                    _set_unit(ds, column_unit(col))
         flat = m.create_dataset("flat_position", data=pos0)
         _set_unit(flat, "m")
         rel = m.create_dataset("relaxed_position", shape=(n, 3), dtype="f8",
@@ -376,16 +377,46 @@ def read_trajectory(path, frames: slice | int | None = None) -> dict:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def mdanalysis_reader():
+    """MDAnalysis's H5MD reader, told the SI unit strings this file uses ("m" lengths, a
+    dimensionless "1" time): its own table knows "nm", "Angstrom", "ps"... and raises on any
+    other, even with ``convert_units=False``. Nothing is converted: positions stay in m."""
+    from MDAnalysis.coordinates.H5MD import H5MDReader
+
+    class MdfilmH5MDReader(H5MDReader):
+        format = "MDFILM_H5MD"
+        _unit_translation = {k: dict(v) for k, v in H5MDReader._unit_translation.items()}
+        # (h5py reads H5MD's fixed-length ASCII attributes as bytes: both spellings)
+        for kind, unit in (("length", "m"), ("time", "1"), ("velocity", "m")):
+            _unit_translation[kind][unit] = _unit_translation[kind][unit.encode()] = unit
+        del kind, unit
+
+        @staticmethod
+        def _format_hint(thing):  # never picked by extension: only when asked for by class
+            return False
+
+    return MdfilmH5MDReader
+
+
 def mdanalysis_universe(path):
-    """An ``MDAnalysis.Universe`` of a trajectory file (positions in m, ``convert_units=False``;
-    the observables of each frame are in ``universe.trajectory.ts.data``)."""
+    """An ``MDAnalysis.Universe`` of ``trajectory.h5`` in one line (positions in m, as stored;
+    the observables of each frame are in ``universe.trajectory.ts.data``)::
+
+        u = mdfilm.io.h5md.mdanalysis_universe("run/trajectory.h5")
+
+    It is ``MDAnalysis.Universe(path, format=mdanalysis_reader(),
+    topology_format="MINIMAL", n_atoms=N, convert_units=False)``: ``n_atoms`` because the
+    minimal topology parser cannot count the atoms of a ``.h5`` file.
+    """
     import MDAnalysis as mda
 
     with h5py.File(path, "r", swmr=True) as f:
         n = f[f"{GROUP}/position/value"].shape[1]
-    return mda.Universe(str(path), format="H5MD", topology_format="MINIMAL", n_atoms=n,
-                        convert_units=False)
+    return mda.Universe(str(path), format=mdanalysis_reader(), topology_format="MINIMAL",
+                        n_atoms=n, convert_units=False)
 
 
-__all__ = ["GROUP", "H5MD_VERSION", "TrajectoryWriter", "count_rows", "mdanalysis_universe",
+__all__ = ["GROUP", "H5MD_VERSION", "TrajectoryWriter", "count_rows", "mdanalysis_reader",
+           "mdanalysis_universe",
            "read_trajectory", "write_tree"]

@@ -156,26 +156,69 @@ class ForceCSV:
             self._f.close()
 
 
-def read_force_csv(path) -> dict[str, np.ndarray]:
-    """``force.csv`` as a dict column -> array (numbers as float64/int64, ``phase`` as str)."""
-    with open(path, encoding="utf-8") as f:
-        header = f.readline().strip().split(",")
-        cols: dict[str, list] = {c: [] for c in header}
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            for c, v in zip(header, line.split(",")):
-                cols[c].append(v)
+class ForceCSVError(ValueError):
+    """A damaged ``force.csv`` (one line naming the file and the line)."""
+
+
+def _parse_row(fields: list[str], header: list[str]) -> list:
+    out = []
+    for c, v in zip(header, fields):
+        if c == "phase":
+            out.append(v)
+        elif c in ("step", "converged", "n_iter"):
+            out.append(int(v))
+        else:
+            out.append(float(v))
+    return out
+
+
+def read_force_csv(path, cut_tail: bool | None = None) -> dict[str, np.ndarray]:
+    """``force.csv`` as a dict column -> array (numbers as float64/int64, ``phase`` as str).
+
+    A run writes whole rows, flushed one by one, but a run killed mid-write (or a file cut
+    short by a full disk) can end in a partial row. ``cut_tail`` (default: for a
+    ``.partial`` file) drops such a last row, and :attr:`dropped_rows` (the function's) says
+    how many were; otherwise, and for a damaged row anywhere else, :class:`ForceCSVError`.
+    """
+    p = Path(path)
+    cut_tail = p.name.endswith(PARTIAL) if cut_tail is None else cut_tail
+    with open(p, encoding="utf-8") as f:
+        text = f.read()
+    lines = text.split("\n")
+    header = lines[0].strip().split(",")
+    complete = text.endswith("\n")
+    rows = []
+    read_force_csv.dropped_rows = 0
+    for k, line in enumerate(lines[1:], 2):
+        line = line.strip()
+        if not line:
+            continue
+        fields = line.split(",")
+        last = k == len(lines) or (k == len(lines) - 1 and not lines[-1].strip())
+        try:
+            if len(fields) != len(header) or (last and not complete):
+                raise ValueError(f"{len(fields)} of {len(header)} fields"
+                                 + ("" if complete or not last else ", no end of line"))
+            rows.append(_parse_row(fields, header))
+        except ValueError as e:
+            if last and cut_tail:
+                read_force_csv.dropped_rows = 1
+                break
+            raise ForceCSVError(f"{p}: line {k} is damaged ({e}): the file was cut "
+                                "mid-row or edited") from None
     out: dict[str, np.ndarray] = {}
-    for c, vals in cols.items():
+    for j, c in enumerate(header):
+        vals = [r[j] for r in rows]
         if c == "phase":
             out[c] = np.array(vals, dtype=str)
         elif c in ("step", "converged", "n_iter"):
-            out[c] = np.array([int(v) for v in vals], dtype=np.int64)
+            out[c] = np.array(vals, dtype=np.int64)
         else:
-            out[c] = np.array([float(v) for v in vals], dtype=np.float64)
+            out[c] = np.array(vals, dtype=np.float64)
     return out
+
+
+read_force_csv.dropped_rows = 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -304,6 +347,6 @@ def human_seconds(s: float) -> str:
 __all__ = [
     "CHECKPOINT", "DIAGNOSTIC", "FORCE_CSV", "FORCE_CSV_DOC", "PARTIAL", "RUN_DIRS", "RUN_FILES",
     "RUN_LOG",
-    "TMP", "TRAJECTORY", "ForceCSV", "RunLog", "atomic_replace", "column_unit", "force_columns",
+    "TMP", "TRAJECTORY", "ForceCSV", "ForceCSVError", "RunLog", "atomic_replace", "column_unit", "force_columns",
     "format_value", "read_force_csv", "record_row", "remove_run_files",
 ]
