@@ -170,8 +170,32 @@ def test_extxyz_export(analyzed):
     assert 'Lattice="' in lines[1] and "Properties=species:S:1:pos:R:3" in lines[1]
     assert "sigma_rr:R:1" in lines[1] and 'pbc="T T F"' in lines[1]
     first = lines[2].split()
-    assert first[0] in ("S", "L") and len(first) == 9
+    assert first[0] in ("C", "O") and len(first) == 9  # placeholder elements: sheet, liquid
     assert len(lines) == len(s["selected_frames"]) * (n + 2)
+
+
+def test_extxyz_opens_with_ase(analyzed, run_dir):
+    """ASE reads every frame of the extended XYZ: real (placeholder) elements, the lattice,
+    the periodicity, the sheet column and the per-frame depth."""
+    import ase.io
+
+    out, s, _ = analyzed
+    frames = ase.io.read(out / "frames.extxyz", ":")
+    assert len(frames) == len(s["selected_frames"])
+    from mdfilm.analysis.reader import RunDir
+
+    with RunDir(run_dir) as rd:
+        n_sheet = int(rd.lattice.n_sheet)
+        last = rd.positions(rd.n_frames - 1)
+        box = rd.box
+    at = frames[-1]
+    assert set(at.get_chemical_symbols()) == {"C", "O"}
+    assert int((at.arrays["sheet"] == 1).sum()) == n_sheet
+    assert np.array_equal(at.arrays["sheet"] == 1, np.array(at.get_chemical_symbols()) == "C")
+    np.testing.assert_allclose(at.positions, last, rtol=1e-8, atol=0)  # 9 digits written
+    np.testing.assert_allclose(at.cell.lengths()[:2], box, rtol=1e-12)
+    assert list(at.pbc) == [True, True, False]
+    assert at.info["depth"] > 0 and "force" in at.info
 
 
 def test_not_a_run_directory(tmp_path):

@@ -11,7 +11,9 @@ Extended XYZ (hand-written, one multi-frame file): per frame a count line and a 
 ``Lattice="Lx 0 0 0 Ly 0 0 0 Lz" Properties=species:S:1:pos:R:3:radius:R:1:height:R:1:
 sigma_rr:R:1:sigma_tt:R:1:sheet:I:1 pbc="T T F" depth=... force=... step=...``, then one line
 per particle; lengths in m, stresses in N/m. ``radius`` (a/2) lets OVITO draw particles at a
-sensible size without changing its defaults.
+sensible size without changing its defaults. The species are placeholder element symbols,
+``C`` for the sheet and ``O`` for the liquid surface (ASE and OVITO need real elements;
+nothing chemical is meant), and the ``sheet`` column says the same (1/0).
 """
 from __future__ import annotations
 
@@ -94,6 +96,12 @@ def write_pvd(path, entries) -> Path:
     return path
 
 
+#: Placeholder element symbols of the extended XYZ (ASE and OVITO need real ones; nothing
+#: chemical is meant): C for the sheet (a film, as graphene), O for the liquid surface (water).
+#: The ``sheet`` column (1/0) says the same without a convention.
+SHEET_SPECIES, LIQUID_SPECIES = "C", "O"
+
+
 def _num(x: float) -> str:
     x = float(x)
     return "0" if not np.isfinite(x) else f"{x:.9g}"
@@ -110,7 +118,7 @@ def write_extxyz_frame(fh, fields: FrameFields, box, z_edge: float, radius: floa
              f"depth={fields.depth!r} force={fields.force!r} step={fields.step} "
              f'frame={fields.index} units="m, N/m"\n')
     p = fields.position
-    sp = np.where(np.asarray(fields.sheet) == 1, "S", "L")
+    sp = np.where(np.asarray(fields.sheet) == 1, SHEET_SPECIES, LIQUID_SPECIES)
     for i in range(n):
         fh.write(f"{sp[i]} {p[i, 0]:.9g} {p[i, 1]:.9g} {p[i, 2]:.9g} {radius:.6g} "
                  f"{fields.height[i]:.9g} {_num(fields.sigma_rr[i])} "
