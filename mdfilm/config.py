@@ -424,7 +424,7 @@ def _integer(what: str, *, lo: int, hi: int, auto: bool = False) -> Callable[[An
             if n < lo:
                 raise _Bad(expected)
             if n > hi:
-                raise _Bad(expected, "too large", f"at most {hi:,}")
+                raise _Bad(expected, "too large")
             return n
         if _is_number(v):
             x = float(v)
