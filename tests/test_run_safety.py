@@ -59,30 +59,37 @@ def _wait_for(pred, proc, what, limit=300.0):
 def test_a_live_run_directory_is_refused_and_the_live_run_is_untouched(tmp_path):
     """While a run writes DIR, a second run, --overwrite and --resume into DIR exit 2 naming
     the owner; the live run then finishes with the result an undisturbed run gives."""
-    d = tiny_config(n_depths=12, protocol={"relax_ftol": 3e-4})
+    d = tiny_config(n_depths=24, protocol={"relax_ftol": 1e-4})
     cfg = write_config(tmp_path / "c.toml", d)
     ref, out = tmp_path / "ref", tmp_path / "out"
+    reference = subprocess.Popen(mdfilm_cmd("run", cfg, "--out", ref, "--quiet"),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     live = subprocess.Popen(mdfilm_cmd("run", cfg, "--out", out, "--quiet"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(lambda: (out / "force.csv.partial").exists(), live, "a force.csv.partial")
         owner = json.loads((out / OWNER).read_text())
         assert owner["pid"] == live.pid and owner["host"] == socket.gethostname()
-        answers = [run_cli("run", cfg, "--out", out, *extra)
-                   for extra in (("--overwrite",), ("--resume",), ())]
+        intruders = [subprocess.Popen(mdfilm_cmd("run", cfg, "--out", out, *extra),
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                     for extra in (("--overwrite",), ("--resume",), ())]
+        answers = []
+        for p in intruders:
+            p.stderr_text = p.communicate(timeout=300)[1]
+            answers.append(p)
         still_running = live.poll() is None
         assert live.wait(timeout=600) == 0, live.stderr.read()
+        assert reference.wait(timeout=600) == 0, reference.stderr.read()
     finally:
         if live.poll() is None:  # pragma: no cover - a failed assertion above
             live.kill()
             live.wait()
     assert still_running, "the live run ended before the intruders were refused: inconclusive"
     for proc in answers:
-        assert proc.returncode == 2, proc.stderr
-        line = _one_line(proc.stderr)
+        assert proc.returncode == 2, proc.stderr_text
+        line = _one_line(proc.stderr_text)
         assert "in use by another mdfilm run" in line and f"pid {live.pid}" in line, line
         assert f"host {socket.gethostname()}" in line and "since" in line, line
-    assert run_cli("run", cfg, "--out", ref, "--quiet").returncode == 0
     assert (out / "force.csv").read_bytes() == (ref / "force.csv").read_bytes()
     a, b = _datasets(out / "trajectory.h5"), _datasets(ref / "trajectory.h5")
     assert sorted(a) == sorted(b)

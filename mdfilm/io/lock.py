@@ -105,7 +105,8 @@ class RunDirLock:
         warning = None
         state, owner = owner_state(self.dir)
         if state == "live":
-            self._lock.release()
+            self.held = True
+            self.release(tidy=True, keep_owner=True)
             raise RunDirLocked(
                 f"{self.dir} holds a stale lock of {describe_owner(owner)}: that process holds "
                 "no lock on it (a file system without locks, or a run on another host); if no "
@@ -129,14 +130,15 @@ class RunDirLock:
         tmp.write_text(json.dumps(rec) + "\n", encoding="utf-8")
         os.replace(tmp, self.dir / OWNER)
 
-    def release(self, tidy: bool = False) -> None:
+    def release(self, tidy: bool = False, keep_owner: bool = False) -> None:
         """Release the lock. ``tidy``: also remove the OS lock file when this lock made it
         (a refused run leaves the directory as it found it; a contender never waits for the
         lock, so it cannot be left holding the removed file's lock)."""
         if not self.held:
             return
         self.held = False
-        for name in (OWNER,) + ((OS_LOCK,) if tidy and self._new_file else ()):
+        for name in (() if keep_owner else (OWNER,)) + ((OS_LOCK,) if tidy and self._new_file
+                                                        else ()):
             try:
                 (self.dir / name).unlink()
             except OSError:
