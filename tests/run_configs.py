@@ -125,3 +125,18 @@ def finished_run(base, name: str = "shared", tables: dict | None = None):
         proc = run_cli("run", cfg, "--out", d / "out", "--quiet")
         _RUNS[key] = (cfg, d / "out", proc)
     return _RUNS[key]
+
+
+def h5_datasets(path) -> dict:
+    """Every dataset of a trajectory file under particles/, observables/ and mdfilm/ (to
+    compare two runs bit for bit)."""
+    import h5py
+
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset) and name.startswith(("particles/", "observables/",
+                                                                   "mdfilm/")):
+                out[name] = obj[...]
+        f.visititems(visit)
+    return out

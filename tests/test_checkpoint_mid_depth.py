@@ -10,25 +10,13 @@ is the previous offer's.
 """
 from __future__ import annotations
 
-import h5py
 import numpy as np
 import pytest
 
 import mdfilm.run as mr
 from mdfilm.config import parse_config
 from mdfilm.integrate import PROGRESS_EVERY
-from run_configs import small_config
-
-
-def _datasets(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset) and name.startswith(("particles/", "observables/",
-                                                                   "mdfilm/")):
-                out[name] = obj[...]
-        f.visititems(visit)
-    return out
+from run_configs import h5_datasets, small_config
 
 
 def _total(step: int, mid: dict) -> int:
@@ -104,7 +92,7 @@ def test_interrupted_inside_a_depth_resumes_bit_identically(tmp_path, monkeypatc
     res = mr.run(cfg, out=out, resume=True)
     assert "inside a depth" in (out / "run.log").read_text()
     assert (out / "force.csv").read_bytes() == (ref.out_dir / "force.csv").read_bytes()
-    a, b = _datasets(out / "trajectory.h5"), _datasets(ref.out_dir / "trajectory.h5")
+    a, b = h5_datasets(out / "trajectory.h5"), h5_datasets(ref.out_dir / "trajectory.h5")
     assert sorted(a) == sorted(b)
     for key in a:
         assert np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f"), key

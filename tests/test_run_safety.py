@@ -12,15 +12,14 @@ import subprocess
 import sys
 import time
 
-import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from mdfilm.cli.main import cli
 from mdfilm.io.lock import OWNER
-from run_configs import finished_run, mdfilm_cmd, run_cli, small_config, tiny_config, \
-    write_config
+from run_configs import (finished_run, h5_datasets, mdfilm_cmd, run_cli, small_config,
+                         tiny_config, write_config)
 
 posix = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals and rlimits")
 
@@ -32,23 +31,20 @@ def _one_line(text: str) -> str:
     return lines[0]
 
 
-def _datasets(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset) and name.startswith(("particles/", "observables/",
-                                                                   "mdfilm/")):
-                out[name] = obj[...]
-        f.visititems(visit)
-    return out
-
-
 def _wait_for(pred, proc, what, limit=300.0):
     t0 = time.monotonic()
     while not pred():
         assert proc.poll() is None, f"the run ended before {what}"
         assert time.monotonic() - t0 < limit, f"no {what} after {limit} s"
         time.sleep(0.02)
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    """A finished run directory of the tiny scene (shared: copy it before changing it)."""
+    _, out, proc = finished_run(tmp_path_factory.getbasetemp())
+    assert proc.returncode == 0, proc.stderr
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -91,7 +87,7 @@ def test_a_live_run_directory_is_refused_and_the_live_run_is_untouched(tmp_path)
         assert "in use by another mdfilm run" in line and f"pid {live.pid}" in line, line
         assert f"host {socket.gethostname()}" in line and "since" in line, line
     assert (out / "force.csv").read_bytes() == (ref / "force.csv").read_bytes()
-    a, b = _datasets(out / "trajectory.h5"), _datasets(ref / "trajectory.h5")
+    a, b = h5_datasets(out / "trajectory.h5"), h5_datasets(ref / "trajectory.h5")
     assert sorted(a) == sorted(b)
     for k in a:
         assert np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f"), k
@@ -141,9 +137,7 @@ def test_stale_lock_that_cannot_be_proven_stale_is_refused_with_how_to_clear_it(
     assert sorted(p.name for p in out.iterdir()) == before  # nothing broken, nothing written
 
 
-def test_analyze_says_when_a_live_run_is_writing_the_directory(tmp_path):
-    _, done, proc = finished_run(tmp_path)
-    assert proc.returncode == 0, proc.stderr
+def test_analyze_says_when_a_live_run_is_writing_the_directory(tmp_path, done):
     d = tmp_path / "live"
     shutil.copytree(done, d)
     _stale(d, os.getpid())  # as a live run's lock record reads
@@ -243,8 +237,7 @@ def test_budget_uses_the_smallest_limit():
 # The small mishaps: one line, the right exit status
 # ---------------------------------------------------------------------------------------------
 
-def test_analyze_a_force_csv_cut_mid_row(tmp_path):
-    _, done, proc = finished_run(tmp_path)
+def test_analyze_a_force_csv_cut_mid_row(tmp_path, done):
     d = tmp_path / "cut"
     shutil.copytree(done, d)
     text = (d / "force.csv").read_text()
@@ -255,8 +248,7 @@ def test_analyze_a_force_csv_cut_mid_row(tmp_path):
     assert "force.csv: line" in line and "cut mid-row" in line, line
 
 
-def test_analyze_a_killed_run_says_so(tmp_path):
-    _, done, proc = finished_run(tmp_path)
+def test_analyze_a_killed_run_says_so(tmp_path, done):
     d = tmp_path / "killed"
     shutil.copytree(done, d)
     text = (d / "force.csv").read_text()
@@ -269,8 +261,7 @@ def test_analyze_a_killed_run_says_so(tmp_path):
 
 
 @pytest.mark.parametrize("where", ["under a file", "virtual fs"])
-def test_unwritable_out(tmp_path, where):
-    _, done, proc = finished_run(tmp_path)
+def test_unwritable_out(tmp_path, done, where):
     bad = tmp_path / "a_file" / "x" if where == "under a file" else "/proc/mdfilm_test/x"
     (tmp_path / "a_file").write_text("")
     res = CliRunner().invoke(cli, ["analyze", str(done), "--out", str(bad), "-q"])

@@ -44,20 +44,11 @@ def fmt_m(x: float) -> str:
 def memory_estimate(sim) -> tuple[float, float]:
     """(bytes per particle, total bytes): the arrays of the system, its terms, the lattice and
     the integrator's work arrays, plus one trajectory frame."""
-    seen: set[int] = set()
-    total = 0
-
-    def add(a):
-        nonlocal total
-        if isinstance(a, np.ndarray) and id(a) not in seen:
-            seen.add(id(a))
-            total += a.nbytes
-
     sys_ = sim.system
-    total += int(sys_.memory_bytes())  # its arrays, its terms', the fused plan
+    total = int(sys_.memory_bytes())  # its arrays, its terms', the fused plan
     lat = sim.scene.lattice
-    for v in vars(lat).values():
-        add(v)
+    total += sum(v.nbytes for v in {id(v): v for v in vars(lat).values()
+                                    if isinstance(v, np.ndarray)}.values())
     n = sys_.n
     total += 2 * n * 3 * 8    # the integrator's velocity/force work arrays
     total += 2 * n * 3 * 8    # the trajectory frame and the last good state
