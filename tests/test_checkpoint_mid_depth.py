@@ -44,6 +44,10 @@ def _interrupt_at(monkeypatch, kind: str, k: int):
 
 
 def _config(kind: str, checkpoint_every: float):
+    if kind == "qs_block_jacobi":  # the preconditioned FIRE (mdfilm.relax)
+        return parse_config(small_config(n_depths=3, protocol={
+            "relax_ftol": 1e-4, "preconditioner": "block_jacobi"},
+            output={"checkpoint_every": checkpoint_every}))
     if kind != "dyn":
         ftol = 1e-4 if kind == "qs" else 1e-5
         return parse_config(small_config(n_depths=3, protocol={"relax_ftol": ftol},
@@ -57,15 +61,16 @@ def _config(kind: str, checkpoint_every: float):
     return parse_config(d)
 
 
-CASES = {"qs": 12, "flat": 2, "dyn": 20}  # kind: the offer to interrupt at
+# case: the offer to interrupt at
+CASES = {"qs": 12, "flat": 2, "dyn": 20, "qs_block_jacobi": 3}
 
 
-@pytest.mark.parametrize("kind", sorted(CASES))
-def test_interrupted_inside_a_depth_resumes_bit_identically(tmp_path, monkeypatch, kind):
-    k = CASES[kind]
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_interrupted_inside_a_depth_resumes_bit_identically(tmp_path, monkeypatch, case):
+    k, kind = CASES[case], case.split("_")[0]
     # the reference writes no checkpoint inside a depth: checkpoints change nothing
-    ref = mr.run(_config(kind, 3600.0), out=tmp_path / "ref")
-    cfg = _config(kind, 1e-9)  # (checkpoint_every may differ between a run and its resumption)
+    ref = mr.run(_config(case, 3600.0), out=tmp_path / "ref")
+    cfg = _config(case, 1e-9)  # (checkpoint_every may differ between a run and its resumption)
 
     out = tmp_path / "out"
     seen, original = _interrupt_at(monkeypatch, kind, k)
