@@ -19,8 +19,15 @@ The run directory (``out``; default ``<config dir>/<config stem>_run/``)::
     run.log         header (versions, threads, scales, box, terms and why, time step,
                     estimates), one line per record, errors with their traceback
     checkpoint.h5   the last checkpoint (every ``output.checkpoint_every`` s of wall time,
-                    after the relaxation, at the end of each loading phase, at the end)
+                    inside a depth too, after the relaxation, at the end of each loading
+                    phase, at the end)
     diagnostic.h5   only after a failure: the state the run failed in
+    run.lock        while the run goes: who holds the directory's lock (pid, host, since)
+
+(every file, column and unit: docs/OUTPUTS.md). The directory is locked for the run's whole
+life (:mod:`mdfilm.io.lock`): a second run, ``--resume`` or ``--overwrite`` into it is refused
+(:class:`RunSetupError`). Before anything is allocated the run's peak memory is estimated
+and compared with what the process may use (:mod:`mdfilm.io.resources`).
 
 While running, the results are ``trajectory.h5.partial`` and ``force.csv.partial``; they get
 their final names only when the run has finished, so a final name is a complete result. A
@@ -32,7 +39,9 @@ finished result is bit for bit the one an uninterrupted run gives (same thread c
 Errors: a bad config raises :class:`mdfilm.config.ConfigError` and bad arguments (an
 existing output directory, nothing to resume, ...) :class:`RunSetupError`, both before any
 file is written; a failure during the run raises :class:`RunFailed` after writing
-``checkpoint.h5`` (the last good state), ``diagnostic.h5`` and the traceback in ``run.log``.
+``checkpoint.h5`` (the last good state), ``diagnostic.h5`` and the traceback in ``run.log``;
+Ctrl-C (or SIGTERM in ``mdfilm run``) raises :class:`RunInterrupted`, whose ``resumable``
+says whether a checkpoint is there for ``--resume``.
 """
 from __future__ import annotations
 

@@ -150,19 +150,34 @@ def test_analyze_says_when_a_live_run_is_writing_the_directory(tmp_path, done):
 # The memory budget and the integer ranges: refused before anything is allocated
 # ---------------------------------------------------------------------------------------------
 
-def _refused_child(cmd, address_space: int | None = None):
-    """Run ``cmd``; return (exit code, stderr, peak RSS in bytes of that child)."""
+#: Runs ``mdfilm ARGS`` and, at exit, writes the process's peak resident memory since its
+#: exec (VmHWM) to the file named first. (``getrusage``/``wait4``'s ru_maxrss of a child
+#: counts the memory of the process it was forked from, the test runner, hundreds of MB.)
+_PEAK_WRAPPER = """
+import atexit, sys
+def _peak(path=sys.argv[1]):
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            open(path, "w").write(str(int(line.split()[1]) * 1024))
+atexit.register(_peak)
+from mdfilm.cli.main import main
+main(sys.argv[2:])
+"""
+
+
+def _refused_child(tmp_path, args, address_space: int | None = None):
+    """Run ``mdfilm ARGS``; return (exit code, stderr, peak RSS in bytes of that child)."""
+    if not os.path.exists("/proc/self/status"):
+        pytest.skip("needs /proc/self/status (Linux) to measure the peak RSS")
+
     def limit():
         if address_space:
             resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
 
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=limit)
-    err = p.stderr.read()
-    p.stdout.read()
-    _, status, usage = os.wait4(p.pid, 0)
-    p.returncode = os.waitstatus_to_exitcode(status)
-    return p.returncode, err, usage.ru_maxrss * 1024
+    peak = tmp_path / "peak_rss"
+    p = subprocess.run([sys.executable, "-c", _PEAK_WRAPPER, str(peak), *map(str, args)],
+                       capture_output=True, text=True, preexec_fn=limit, timeout=600)
+    return p.returncode, p.stderr, int(peak.read_text())
 
 
 @posix
@@ -171,7 +186,7 @@ def test_a_lattice_above_the_memory_budget_exits_2_before_allocating(tmp_path):
     d = tiny_config()
     d["domain"]["spacing"] /= 54
     cfg = write_config(tmp_path / "big.toml", d)
-    code, err, rss = _refused_child(mdfilm_cmd("run", cfg, "--out", tmp_path / "o"),
+    code, err, rss = _refused_child(tmp_path, ["run", cfg, "--out", tmp_path / "o"],
                                     address_space=3 * 10**9)
     assert code == 2, err
     line = _one_line(err)
@@ -186,7 +201,7 @@ def test_a_huge_n_depths_exits_2_before_allocating(tmp_path):
     d = tiny_config()
     d["protocol"]["n_depths"] = 99999999999999999
     cfg = write_config(tmp_path / "nd.toml", d)
-    code, err, rss = _refused_child(mdfilm_cmd("run", cfg, "--out", tmp_path / "o"))
+    code, err, rss = _refused_child(tmp_path, ["run", cfg, "--out", tmp_path / "o"])
     assert code == 2, err
     line = _one_line(err)
     assert "protocol.n_depths = 99999999999999999" in line and "too large" in line, line
@@ -202,7 +217,7 @@ def test_records_beyond_the_memory_budget_name_n_depths(tmp_path):
                             "print(psutil.Process().memory_info().vms)"],
                            capture_output=True, text=True, check=True)
     vms = int(probe.stdout)
-    code, err, rss = _refused_child(mdfilm_cmd("run", cfg, "--out", tmp_path / "o"),
+    code, err, rss = _refused_child(tmp_path, ["run", cfg, "--out", tmp_path / "o"],
                                     address_space=vms + 5 * 10**8)
     assert code == 2, err
     line = _one_line(err)

@@ -12,7 +12,6 @@ usage (``memory.max`` in cgroup v2, ``memory.limit_in_bytes`` in v1), as batch s
 """
 from __future__ import annotations
 
-import resource
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,6 +63,10 @@ def memory_limit() -> MemoryLimit:
     import psutil
 
     src = {"available (OS)": float(psutil.virtual_memory().available)}
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - Windows: no rlimits
+        return MemoryLimit(min(src.values()), src)
     for rlim, name in ((resource.RLIMIT_AS, "ulimit -v room"),
                        (getattr(resource, "RLIMIT_DATA", None), "ulimit -d room")):
         if rlim is None:
