@@ -7,9 +7,16 @@ One interface (:class:`Protocol`): ``start()`` before the first ``advance`` of a
 and the restart state ``state() -> dict`` / ``restore(dict)`` (what a checkpoint needs to
 continue it bit for bit, beyond the simulation's own positions and counters).
 
+Mid-depth checkpoints (issue #14): while a protocol advances, it offers the simulation's
+``on_progress`` hook (:meth:`~mdfilm.simulation.Simulation.offer_mid`) a ``mid()`` callable
+every ~100 relaxation iterations / :data:`GUARD_EVERY` dynamic steps; ``sim.state() | mid()``
+is a resumable state. Its ``mid_kind`` says which loop it interrupted ("flat", "qs", "dyn");
+on resumption that loop takes the entries back (:meth:`~mdfilm.simulation.Simulation.take_mid`)
+and finishes where it stopped, bit for bit.
+
 * :class:`QuasiStatic`: at each depth, relax the film to mechanical equilibrium, warm-started
   by a secant predictor. The relaxation itself is a replaceable strategy (``relax(depth,
-  prediction) -> RelaxResult``): :class:`FireRelax` (FIRE, or block-Jacobi preconditioned
+  prediction, ctx) -> RelaxResult``, ``resume(mid)``): :class:`FireRelax` (FIRE, or block-Jacobi preconditioned
   FIRE) by default; a Newton solver plugs in by passing its class as ``relax``.
 * :class:`Dynamic`: damped Langevin dynamics with the probe moving at a constant speed (or a
   speed proportional to the depth, ``protocol.speed_ramp``).
@@ -88,20 +95,43 @@ class Protocol:
 class FireRelax:
     """Relaxation strategy: FIRE on the simulation's constrained forces (block-Jacobi
     preconditioned with ``protocol.preconditioner = "block_jacobi"``), stopping on the largest
-    force and on Archimedes' balance."""
+    force and on Archimedes' balance.
+
+    Mid-depth checkpoints: the minimiser's ``progress`` calls are offered to the simulation
+    with ``ctx`` (the caller's ``mid_*`` entries, where in the protocol this relaxation is)
+    and the minimiser's snapshot as ``mid_fire_*``; :meth:`resume` finishes such a relaxation.
+    """
 
     def __init__(self, sim):
         self.sim = sim
+        self.ctx: dict = {}
         system, p = sim.system, sim.cfg.protocol
         if p.preconditioner == "block_jacobi":
             self.fire = PreconditionedFIRE(sim.forces, system, system.pos, ftol=p.relax_ftol,
                                            max_iter=p.relax_max_iter,
-                                           extra_stop=self._archimedes_ok)
+                                           extra_stop=self._archimedes_ok,
+                                           progress=self._offer)
         else:
             w = system.omega_max()
             self.fire = FIRE(sim.forces, system.pos, mass=system.mass, dt=0.5 / w,
                              dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
-                             max_iter=p.relax_max_iter, extra_stop=self._archimedes_ok)
+                             max_iter=p.relax_max_iter, extra_stop=self._archimedes_ok,
+                             progress=self._offer)
+
+    @property
+    def mid_depth(self) -> bool:
+        """Whether the minimiser offers and resumes mid-depth checkpoints: FIRE and the
+        preconditioned FIRE do; a minimiser put in their place (the Newton strategy's
+        :class:`~mdfilm.newton.NewtonRelax`) does not, and then none is offered, not even
+        from its FIRE fallback (its iteration count would not resume)."""
+        return isinstance(self.fire, (FIRE, PreconditionedFIRE))
+
+    def _offer(self, snapshot) -> None:
+        """The minimiser's progress call: offer a mid-depth checkpoint."""
+        if self.mid_depth:
+            ctx = dict(self.ctx)
+            self.sim.offer_mid(lambda: {**ctx, **{f"mid_fire_{k}": v
+                                                  for k, v in snapshot().items()}})
 
     def _archimedes_ok(self) -> bool:
         # necessary condition of equilibrium, cheap: |F - rho g V| / F (NaN when gravity is
@@ -112,12 +142,28 @@ class FireRelax:
             return True
         return not (sim.archimedes(F, sim.volume()) > sim.cfg.protocol.archimedes_tol)
 
-    def relax(self, depth: float, prediction: np.ndarray) -> RelaxResult:
-        """Relax the film with the probe at ``depth``, starting from ``prediction``."""
+    def relax(self, depth: float, prediction: np.ndarray, ctx: dict | None = None
+              ) -> RelaxResult:
+        """Relax the film with the probe at ``depth``, starting from ``prediction``;
+        ``ctx``: the ``mid_*`` entries of a mid-depth checkpoint offered meanwhile."""
         sim = self.sim
         sim.system.pos[:] = prediction
         sim.indenter.depth = depth
+        self.ctx = dict(ctx or {})
         res = self.fire.minimize()
+        return RelaxResult(res.n_iter, res.fmax, res.converged)
+
+    def resume(self, mid: dict) -> RelaxResult:
+        """Finish the relaxation a mid-depth checkpoint ``mid`` interrupted (the simulation
+        restored: positions and depth as they were then). ``n_iter`` counts the iterations
+        before the checkpoint too. A minimiser without resumption (see :attr:`mid_depth`)
+        relaxes afresh from the restored positions."""
+        self.ctx = {k: v for k, v in mid.items() if not k.startswith("mid_fire_")}
+        if not self.mid_depth:
+            res = self.fire.minimize()
+        else:
+            snap = {k[9:]: v for k, v in mid.items() if k.startswith("mid_fire_")}
+            res = self.fire.minimize(resume=snap)
         return RelaxResult(res.n_iter, res.fmax, res.converged)
 
 
@@ -125,8 +171,9 @@ class FireRelax:
 class QuasiStatic(Protocol):
     """At each depth, relax to equilibrium, warm-started by a secant predictor.
 
-    ``relax``: the relaxation strategy's class (``cls(sim)`` has ``relax(depth, prediction)
-    -> RelaxResult``), :class:`FireRelax` by default."""
+    ``relax``: the relaxation strategy's class (``cls(sim)`` has ``relax(depth, prediction,
+    ctx) -> RelaxResult`` and ``resume(mid) -> RelaxResult``, ``ctx`` and ``mid`` the
+    ``mid_*`` entries of a mid-depth checkpoint), :class:`FireRelax` by default."""
 
     def __init__(self, sim, relax=FireRelax):
         super().__init__(sim)
@@ -148,13 +195,18 @@ class QuasiStatic(Protocol):
         ind = self.sim.indenter
         n_iter = 0
         max_move = MAX_MOVE * ind.radius
+        mid = self.sim.take_mid("qs")
+        if mid is not None:  # a mid-depth checkpoint: finish its relaxation, then go on
+            n_iter = int(mid["mid_n_iter"]) + self._account(self.solver.resume(mid))
+            if bool(mid["mid_final"]):
+                return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
         while True:
             d0 = ind.depth
             step = target - d0
             if abs(step) > max_move:
                 # too far for one move: relax at an intermediate depth first (unrecorded)
                 part = max_move * np.sign(step)
-                n_iter += self._relax_to(d0 + part, self.predict(part))
+                n_iter += self._relax_to(d0 + part, self.predict(part), n_iter)
                 continue
             pred = self.predict(step)
             ind.depth = target
@@ -162,8 +214,8 @@ class QuasiStatic(Protocol):
             ind.depth = d0
             if ok or abs(step) < 1e-3:
                 break
-            n_iter += self._relax_to(d0 + 0.5 * step, self.predict(0.5 * step))
-        n_iter += self._relax_to(target, pred)
+            n_iter += self._relax_to(d0 + 0.5 * step, self.predict(0.5 * step), n_iter)
+        n_iter += self._relax_to(target, pred, n_iter, final=True)
         return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
 
     def predict(self, step: float) -> np.ndarray:
@@ -188,12 +240,21 @@ class QuasiStatic(Protocol):
                 return system.pos.copy()
         return pred
 
-    def _relax_to(self, depth: float, pred: np.ndarray) -> int:
+    def _relax_to(self, depth: float, pred: np.ndarray, n_before: int = 0,
+                  final: bool = False) -> int:
         """Relax at ``depth`` from the predicted state ``pred``; the state before (an
-        equilibrium at the probe's current depth) is kept for the next prediction."""
+        equilibrium at the probe's current depth) is kept for the next prediction.
+        ``n_before`` iterations of this record came before; ``final``: the record's last
+        relaxation (both for a mid-depth checkpoint taken meanwhile)."""
         sim = self.sim
         self.prev_eq = (sim.system.pos.copy(), sim.indenter.depth)
-        res = self.last = self.solver.relax(depth, pred)
+        ctx = {"mid_kind": "qs", "mid_n_iter": int(n_before), "mid_final": bool(final)}
+        return self._account(self.solver.relax(depth, pred, ctx=ctx))
+
+    def _account(self, res: RelaxResult) -> int:
+        """Count a finished relaxation in the simulation's step and time."""
+        sim = self.sim
+        self.last = res
         sim.step += res.n_iter
         sim.time += res.n_iter
         return res.n_iter
@@ -264,12 +325,16 @@ class Dynamic(Protocol):
         down = sim.index < sim.n_load
         if not down and self.turn[2] > 0:  # turn the probe around
             self.turn = (integ.step_count, sim.indenter.depth, -1.0)
-        n = 0
+        mid = sim.take_mid("dyn")
+        n = 0 if mid is None else int(mid["mid_n"])
         while (sim.indenter.depth < target) if down else (sim.indenter.depth > target):
             integ.step()
             n += 1
             if n % GUARD_EVERY == 0:
                 sim.guard_dynamics(integ)
+                if sim.on_progress is not None:  # offer a mid-depth checkpoint
+                    sim.step, sim.time = integ.step_count, integ.step_count * sim.dt
+                    sim.offer_mid(lambda: {"mid_kind": "dyn", "mid_n": n})
         sim.step = integ.step_count
         sim.time = sim.step * sim.dt
         return sim.measure(sim.max_force(), False, n)

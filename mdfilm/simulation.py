@@ -90,7 +90,107 @@ def _checked_time_step(scene: Scene, system: System, log) -> tuple[float, float]
     return dt, limit
 
 
-class Simulation:
+class _Guards:
+    """The run's guards (docs/STABILITY.md), a part of :class:`Simulation` kept apart:
+    each stops the run with a :class:`StopRun` carrying the last good state."""
+
+    def _guard_motion(self, pos, energy, force) -> None:
+        """Stop on non-finite forces/energies or a particle that ran away."""
+        if not (np.isfinite(energy) and np.isfinite(force).all()):
+            raise self._stop("non-finite force or energy: the integration blew up; lower "
+                             "the time step ([integrator] dt_safety), the probe speed "
+                             "([protocol] speed) or refine the lattice ([domain] spacing)")
+        ref = self._guard_ref
+        if ref is not None and ref.shape == pos.shape:
+            d = float(np.abs(pos - ref).max())
+            if d > GUARD_EVERY * MAX_STEP:
+                raise self._stop(f"a particle moved {d:.3g} a in {GUARD_EVERY} steps "
+                                 f"(limit {MAX_STEP} a per step): the dynamics is unstable; "
+                                 "lower the time step ([integrator] dt_safety) or the probe "
+                                 "speed ([protocol] speed)")
+        self._guard_ref = pos.copy()
+
+    def _stop(self, message: str) -> "StopRun":
+        """A StopRun carrying the last good state and the current (bad) positions."""
+        return StopRun(message, state=self.last_good or self.state(),
+                       diagnostic=self.system.pos.copy())
+
+    #: Archimedes residual above which a dynamic run is flagged as not quasi-static
+    QUASISTATIC_TOL = 1e-2
+
+    def _check_quasistatic(self, rec: Record) -> None:
+        """Warn (once) when the force is not the equilibrium one: at equilibrium F = rho g V
+        exactly, so |F - rho g V|/F measures how far the probe is ahead of the film."""
+        if np.isfinite(rec.archimedes) and rec.archimedes > self.QUASISTATIC_TOL and \
+                rec.force > 0 and not any("not quasi-static" in w for w in self.warnings):
+            msg = (f"warning: not quasi-static: |F - rho g V|/F = {rec.archimedes:.3g} at depth "
+                   f"{rec.depth * self.scene.units.length:.4g} m (above "
+                   f"{self.QUASISTATIC_TOL:g}); the force is not the equilibrium one: lower "
+                   "[protocol] speed or use mode = \"quasistatic\"")
+            self.warnings.append(msg)
+            self.log(msg)
+
+    def guard_dynamics(self, integ: Langevin) -> None:
+        """Every :data:`GUARD_EVERY` steps of a dynamic run: stop on a particle moving more
+        than :data:`MAX_STEP` a step, or on a kinetic-energy jump."""
+        v = self.system.vel
+        v2 = np.einsum("ij,ij->i", v, v)
+        step = float(np.sqrt(v2.max())) * self.dt
+        if not np.isfinite(step) or step > MAX_STEP:
+            raise self._stop(f"a particle moved {step:.3g} a in one step (limit {MAX_STEP} a):"
+                             " the dynamics is unstable; lower the time step ([integrator] "
+                             "dt_safety) or the probe speed ([protocol] speed)")
+        ke = 0.5 * self.system.mass * float(v2.mean())
+        if ke > KINETIC_JUMP + 1.5 * integ.kT * 10:
+            raise self._stop(f"energy jump: mean kinetic energy {ke:.3g} gamma a^2 per particle"
+                             f" (limit {KINETIC_JUMP}): the probe is too fast or the step too "
+                             "large; lower [protocol] speed or [integrator] dt_safety")
+
+    def guard(self, rec: Record) -> None:
+        """Checks on each new record; on success it becomes the last good state."""
+        if not (np.isfinite(rec.force) and all(np.isfinite(v) for v in rec.energies.values())
+                and np.isfinite(self.system.pos).all()):
+            raise self._stop(f"non-finite force or energy at depth {rec.depth:.4g} a: lower "
+                             "the time step ([integrator] dt_safety) or refine the lattice")
+        if self.system.has("contact"):
+            # the sine repulsion K_c sin(pi r / r_c) has a finite barrier (K_c at r_c / 2) and
+            # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
+            rc = self.system.term("contact").cutoff
+            kc = self.system.term("contact").strength
+            d = self.closest_sheet_pair(self.system.pos)
+            if d < SELF_CONTACT_STOP * rc:
+                raise self._stop(
+                    f"self-penetration at depth {rec.depth:.4g} a: two sheet particles of a fold "
+                    f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
+                    f"through the contact barrier; raise [physics] contact_strength "
+                    f"(now {kc:g} gamma a)")
+            if d < 0.5 * rc and not self._warned_contact:
+                self._warned_contact = True
+                self.log(f"warning: at depth {rec.depth:.4g} a two sheet particles of a fold are "
+                         f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
+                         f"fold is pressed against the contact barrier; consider a larger "
+                         f"[physics] contact_strength (now {kc:g} gamma a)")
+        loading = [r.force for r in self.records if r.phase == "load"]
+        if rec.phase == "load" and loading and max(loading) > 0 and \
+                rec.force < 0.2 * max(loading):
+            raise self._stop(f"the force fell from {max(loading):.4g} to {rec.force:.4g} (reduced) "
+                          f"at depth {rec.depth:.4g} a: the film slipped off or through the "
+                          "indenter; use a wider indenter ([indenter] radius >= 2 spacings), "
+                          "smaller depth steps ([protocol] n_depths) or a slower probe")
+        if self.records and rec.phase == "load" and self.records[-1].phase == "load":
+            # at equilibrium dU = F d(delta): an energy rise far above the work done means the
+            # state jumped (a blow-up, or the film caught on the probe)
+            prev = self.records[-1]
+            u0, u1 = sum(prev.energies.values()), sum(rec.energies.values())
+            work = max(abs(prev.force), abs(rec.force)) * abs(rec.depth - prev.depth)
+            if u1 - u0 > 10.0 * work + 1e-6 * abs(u0) + 1e-9:
+                raise self._stop(f"energy jump at depth {rec.depth:.4g} a: the energy rose by "
+                                 f"{u1 - u0:.4g} gamma a^2 for {work:.4g} of work; lower the "
+                                 "time step ([integrator] dt_safety) or use smaller depth "
+                                 "steps ([protocol] n_depths)")
+
+
+class Simulation(_Guards):
     """Runs one scene's indentation.
 
     Parameters
@@ -101,8 +201,9 @@ class Simulation:
     log : callable
         ``log(str)`` for progress and diagnostics.
     relax : class, optional
-        The quasi-static relaxation strategy (``relax(sim)`` with ``relax(depth, prediction)
-        -> RelaxResult``, see :mod:`mdfilm.protocols`); by default the one
+        The quasi-static relaxation strategy (``relax(sim)`` with ``relax(depth, prediction,
+        ctx) -> RelaxResult`` and ``resume(mid) -> RelaxResult``, see
+        :mod:`mdfilm.protocols`); by default the one
         ``[protocol] solver`` names: FIRE, or Newton (:class:`mdfilm.newton.NewtonStrategy`).
     """
 
@@ -119,6 +220,12 @@ class Simulation:
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
         self.warnings: list[str] = []
+        # mid-depth checkpoints (mdfilm.run): on_progress(sim, mid) is offered every ~100
+        # iterations/steps by the protocol (offer_mid); sim.state() | mid() is then a
+        # resumable state (restore() keeps its mid_* entries in _mid until the interrupted
+        # loop takes them back: take_mid)
+        self.on_progress = None
+        self._mid: dict = {}
         self.dt, self.dt_limit = _checked_time_step(scene, self.system, self.log)
         self.step = 0          # integration steps or relaxation iterations so far
         self.time = 0.0
@@ -210,31 +317,28 @@ class Simulation:
             self._guard_motion(pos, e, out)
         return e
 
-    def _guard_motion(self, pos, energy, force) -> None:
-        """Stop on non-finite forces/energies or a particle that ran away."""
-        if not (np.isfinite(energy) and np.isfinite(force).all()):
-            raise self._stop("non-finite force or energy: the integration blew up; lower "
-                             "the time step ([integrator] dt_safety), the probe speed "
-                             "([protocol] speed) or refine the lattice ([domain] spacing)")
-        ref = self._guard_ref
-        if ref is not None and ref.shape == pos.shape:
-            d = float(np.abs(pos - ref).max())
-            if d > GUARD_EVERY * MAX_STEP:
-                raise self._stop(f"a particle moved {d:.3g} a in {GUARD_EVERY} steps "
-                                 f"(limit {MAX_STEP} a per step): the dynamics is unstable; "
-                                 "lower the time step ([integrator] dt_safety) or the probe "
-                                 "speed ([protocol] speed)")
-        self._guard_ref = pos.copy()
+    def offer_mid(self, mid) -> None:
+        """A protocol's offer of a mid-depth checkpoint: ``mid()`` -> its ``mid_*`` entries."""
+        if self.on_progress is not None:
+            self.on_progress(self, mid)
 
-    def _stop(self, message: str) -> "StopRun":
-        """A StopRun carrying the last good state and the current (bad) positions."""
-        return StopRun(message, state=self.last_good or self.state(),
-                       diagnostic=self.system.pos.copy())
+    def take_mid(self, kind: str) -> dict | None:
+        """The ``mid_*`` entries of a restored mid-depth checkpoint that interrupted the loop
+        ``kind`` ("flat", "qs", "dyn"), once; None otherwise."""
+        if self._mid.get("mid_kind") != kind:
+            return None
+        mid, self._mid = self._mid, {}
+        return mid
 
     def relax_flat(self) -> None:
         """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)
         with the indenter just touching, then seed the imperfection."""
-        res = self.relax_class(self).relax(0.0, self.system.pos.copy())
+        solver = self.relax_class(self)
+        mid = self.take_mid("flat")
+        if mid is None:
+            res = solver.relax(0.0, self.system.pos.copy(), ctx={"mid_kind": "flat"})
+        else:  # a mid-depth checkpoint of the flat relaxation: finish it
+            res = solver.resume(mid)
         self.step += res.n_iter
         self.time += res.n_iter
         self.log(f"flat relaxation: {res.n_iter} iterations, max force {res.fmax:.2e} "
@@ -285,84 +389,10 @@ class Simulation:
         self.wall += _time.perf_counter() - t0
         return self.records
 
-    # ------------------------------------------------------------------ guards
-    #: Archimedes residual above which a dynamic run is flagged as not quasi-static
-    QUASISTATIC_TOL = 1e-2
-
-    def _check_quasistatic(self, rec: Record) -> None:
-        """Warn (once) when the force is not the equilibrium one: at equilibrium F = rho g V
-        exactly, so |F - rho g V|/F measures how far the probe is ahead of the film."""
-        if np.isfinite(rec.archimedes) and rec.archimedes > self.QUASISTATIC_TOL and \
-                rec.force > 0 and not any("not quasi-static" in w for w in self.warnings):
-            msg = (f"warning: not quasi-static: |F - rho g V|/F = {rec.archimedes:.3g} at depth "
-                   f"{rec.depth * self.scene.units.length:.4g} m (above "
-                   f"{self.QUASISTATIC_TOL:g}); the force is not the equilibrium one: lower "
-                   "[protocol] speed or use mode = \"quasistatic\"")
-            self.warnings.append(msg)
-            self.log(msg)
-
+    # ------------------------------------------------------------------ geometry
     def closest_sheet_pair(self, pos: np.ndarray) -> float:
         """Closest non-bonded sheet pair within the contact cut-off (a); inf when none."""
         return closest_sheet_pair(self.system.term("contact").nlist, pos)
-
-    def guard_dynamics(self, integ: Langevin) -> None:
-        """Every :data:`GUARD_EVERY` steps of a dynamic run: stop on a particle moving more
-        than :data:`MAX_STEP` a step, or on a kinetic-energy jump."""
-        v = self.system.vel
-        v2 = np.einsum("ij,ij->i", v, v)
-        step = float(np.sqrt(v2.max())) * self.dt
-        if not np.isfinite(step) or step > MAX_STEP:
-            raise self._stop(f"a particle moved {step:.3g} a in one step (limit {MAX_STEP} a):"
-                             " the dynamics is unstable; lower the time step ([integrator] "
-                             "dt_safety) or the probe speed ([protocol] speed)")
-        ke = 0.5 * self.system.mass * float(v2.mean())
-        if ke > KINETIC_JUMP + 1.5 * integ.kT * 10:
-            raise self._stop(f"energy jump: mean kinetic energy {ke:.3g} gamma a^2 per particle"
-                             f" (limit {KINETIC_JUMP}): the probe is too fast or the step too "
-                             "large; lower [protocol] speed or [integrator] dt_safety")
-
-    def guard(self, rec: Record) -> None:
-        """Checks on each new record; on success it becomes the last good state."""
-        if not (np.isfinite(rec.force) and all(np.isfinite(v) for v in rec.energies.values())
-                and np.isfinite(self.system.pos).all()):
-            raise self._stop(f"non-finite force or energy at depth {rec.depth:.4g} a: lower "
-                             "the time step ([integrator] dt_safety) or refine the lattice")
-        if self.system.has("contact"):
-            # the sine repulsion K_c sin(pi r / r_c) has a finite barrier (K_c at r_c / 2) and
-            # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
-            rc = self.system.term("contact").cutoff
-            kc = self.system.term("contact").strength
-            d = self.closest_sheet_pair(self.system.pos)
-            if d < SELF_CONTACT_STOP * rc:
-                raise self._stop(
-                    f"self-penetration at depth {rec.depth:.4g} a: two sheet particles of a fold "
-                    f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
-                    f"through the contact barrier; raise [physics] contact_strength "
-                    f"(now {kc:g} gamma a)")
-            if d < 0.5 * rc and not self._warned_contact:
-                self._warned_contact = True
-                self.log(f"warning: at depth {rec.depth:.4g} a two sheet particles of a fold are "
-                         f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
-                         f"fold is pressed against the contact barrier; consider a larger "
-                         f"[physics] contact_strength (now {kc:g} gamma a)")
-        loading = [r.force for r in self.records if r.phase == "load"]
-        if rec.phase == "load" and loading and max(loading) > 0 and \
-                rec.force < 0.2 * max(loading):
-            raise self._stop(f"the force fell from {max(loading):.4g} to {rec.force:.4g} (reduced) "
-                          f"at depth {rec.depth:.4g} a: the film slipped off or through the "
-                          "indenter; use a wider indenter ([indenter] radius >= 2 spacings), "
-                          "smaller depth steps ([protocol] n_depths) or a slower probe")
-        if self.records and rec.phase == "load" and self.records[-1].phase == "load":
-            # at equilibrium dU = F d(delta): an energy rise far above the work done means the
-            # state jumped (a blow-up, or the film caught on the probe)
-            prev = self.records[-1]
-            u0, u1 = sum(prev.energies.values()), sum(rec.energies.values())
-            work = max(abs(prev.force), abs(rec.force)) * abs(rec.depth - prev.depth)
-            if u1 - u0 > 10.0 * work + 1e-6 * abs(u0) + 1e-9:
-                raise self._stop(f"energy jump at depth {rec.depth:.4g} a: the energy rose by "
-                                 f"{u1 - u0:.4g} gamma a^2 for {work:.4g} of work; lower the "
-                                 "time step ([integrator] dt_safety) or use smaller depth "
-                                 "steps ([protocol] n_depths)")
 
     # ------------------------------------------------------------------ restart state
     def state(self) -> dict:
@@ -397,3 +427,4 @@ class Simulation:
         if "indenter_reaction" in st:
             self.indenter.reaction = np.array(st["indenter_reaction"], dtype=np.float64)
         self.records = list(records)
+        self._mid = {k: v for k, v in st.items() if k.startswith("mid_")}
