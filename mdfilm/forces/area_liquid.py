@@ -1,0 +1,301 @@
+"""The liquid surface as a true area: ``U = gamma sum_T w_T A_T`` (``[liquid] model = "area"``).
+
+``A_T`` is the 3-D area of triangle ``T``; the sum runs over every triangle with a liquid
+vertex. A liquid's surface energy is gamma times its area whatever the mesh does, so unlike the
+zero-rest-length springs (:mod:`mdfilm.forces.liquid_springs`) it has no shear modulus and pulls
+a hole of radius ``W`` open with ``2 pi gamma W`` however far the edge has retracted.
+
+Weights, derived so that the flat lattice feels exactly the springs' forces, particle by
+particle (``tests/test_new_terms.py`` checks it to 1e-12). On an equilateral triangle the area
+gradient equals that of its three edges' half-springs vertex by vertex (both are
+``(gamma a / 2)`` towards the opposite edge). So a triangle whose three edges are all liquid
+bonds — no sheet vertex, *or one* — has ``w = 1``. A triangle with two sheet vertices has only
+two liquid edges: its share of liquid bonds is 2/3, and its springs are its area *minus the
+half-spring of its sheet edge* ``(k/4) |r_01|^2``, ``k = gamma/sqrt3``. So its energy is
+
+    ``gamma [A_T - (sqrt3/12) |r_01|^2] = gamma [A_T - A_eq(r_01) / 3]``,
+
+the area less the sheet bond's third measured on the sheet bond itself (``A_eq(r)`` the
+equilateral triangle on ``r``): 2/3 of the area on the flat lattice, exactly the springs' forces
+there, and a pure area term under dilation (the removed third scales as an area; the
+nearly inextensible perimeter barely changes it). The plain weighting ``w = 2/3`` on the
+triangle's own area has the springs' *mean* tension (virial trace) only: it pulls a straight
+edge with ``5/6 gamma`` and pushes the first liquid row off the film with ``gamma a / 6``.
+:meth:`AreaLiquid.triangle_weights` offers both; the first is the default.
+
+Mesh regularisation. The area is stationary under any tangential motion of a flat mesh, so the
+liquid nodes would drift freely and triangles could collapse. A conservative, scale-free shape
+energy holds them:
+
+    ``U_reg = kappa gamma A_ref (S / (4 sqrt3 A) - 1)``,  ``S = |e_1|^2 + |e_2|^2 + |e_3|^2``,
+
+zero for an equilateral triangle of any size and orientation, positive otherwise, growing as
+``1/A`` as a triangle degenerates. Its gradient vanishes at every equilateral triangle, so the
+flat lattice's tension is exactly the area's (no tension into the sheet), and a dilated or
+conformally mapped liquid mesh costs nothing; it resists only shear of the mesh (it is the
+springs' Dirichlet energy minus the area, divided by the area: a springs share without its
+tension). What it does cost — an extra edge pull ``~kappa x`` and a small change of shapes — is
+measured in docs/CONFIG.md ("liquid.model").
+
+Positions in ``a``, energies in ``gamma a^2`` (reduced units, :mod:`mdfilm.units`).
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange
+
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import LammpsRefusal, Term, virial_args
+
+SQRT3 = float(np.sqrt(3.0))
+#: Reference (equilateral, a = 1) triangle area
+A_REF = SQRT3 / 4.0
+#: ``beta`` of ``-beta |r_01|^2``: the sheet edge's third of an equilateral triangle, sqrt3/12
+EDGE_SHARE = SQRT3 / 12.0
+#: Default shape-regulariser strength kappa (see docs/CONFIG.md for the measurements)
+DEFAULT_REGULARIZATION = 0.01
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True)
+def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
+                       want_virial):
+    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
+    (gamma = 1).
+
+    ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
+    """
+    nchunk = fbuf.shape[0]
+    nt = tris.shape[0]
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    third = 1.0 / 3.0
+    a_ref = np.sqrt(3.0) / 4.0
+    k8 = kappa / 8.0
+    for c in prange(nchunk):
+        lo, hi = chunk_bounds(c, nchunk, nt)
+        e = 0.0
+        for t in range(lo, hi):
+            p0 = tris[t, 0]
+            p1 = tris[t, 1]
+            p2 = tris[t, 2]
+            ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)  # e01
+            ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
+            az = pos[p1, 2] - pos[p0, 2]
+            bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)  # e02
+            by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
+            bz = pos[p2, 2] - pos[p0, 2]
+            cx, cy, cz = bx - ax, by - ay, bz - az  # e12
+            # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
+            mx = ay * bz - az * by
+            my = az * bx - ax * bz
+            mz = ax * by - ay * bx
+            mm = np.sqrt(mx * mx + my * my + mz * mz)
+            im = 1.0 / mm
+            S = (ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy
+                 + cz * cz)
+            w = weight[t]
+            e += 0.5 * w * mm + k8 * S * im - kappa * a_ref
+            # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
+            um = (0.5 * w - k8 * S * im * im) * im
+            qx, qy, qz = um * mx, um * my, um * mz
+            uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
+            # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
+            f1x = -(by * qz - bz * qy + uS * (ax - cx))
+            f1y = -(bz * qx - bx * qz + uS * (ay - cy))
+            f1z = -(bx * qy - by * qx + uS * (az - cz))
+            f2x = -(qy * az - qz * ay + uS * (cx + bx))
+            f2y = -(qz * ax - qx * az + uS * (cy + by))
+            f2z = -(qx * ay - qy * ax + uS * (cz + bz))
+            f0x = -f1x - f2x
+            f0y = -f1y - f2y
+            f0z = -f1z - f2z
+            beta = edge_share[t]
+            if beta != 0.0:
+                # -beta |e01|^2: the sheet edge's third, measured on the sheet edge 0-1
+                e -= beta * (ax * ax + ay * ay + az * az)
+                s = 2.0 * beta
+                f1x += s * ax
+                f1y += s * ay
+                f1z += s * az
+                f0x -= s * ax
+                f0y -= s * ay
+                f0z -= s * az
+            fbuf[c, p0, 0] += f0x
+            fbuf[c, p0, 1] += f0y
+            fbuf[c, p0, 2] += f0z
+            fbuf[c, p1, 0] += f1x
+            fbuf[c, p1, 1] += f1y
+            fbuf[c, p1, 2] += f1z
+            fbuf[c, p2, 0] += f2x
+            fbuf[c, p2, 1] += f2y
+            fbuf[c, p2, 2] += f2z
+            if want_virial:
+                # internal: W = e01 f1 + e02 f2 (relative to vertex 0), a third to each vertex
+                for p in (p0, p1, p2):
+                    add_virial(vbuf, c, p, third, ax, ay, az, f1x, f1y, f1z)
+                    add_virial(vbuf, c, p, third, bx, by, bz, f2x, f2y, f2z)
+        ebuf[c] = e
+
+
+@nb.njit(cache=True)
+def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
+    """Positive diagonal blocks: the area's exact ``w |b|^2/(4A) n n`` (b the opposite edge)
+    plus the regulariser's leading ``kappa / (4 A) I``; the sheet-edge term's small negative
+    stiffness ``-2 beta I`` is left out (a preconditioner must stay positive definite)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    for t in range(tris.shape[0]):
+        p0 = tris[t, 0]
+        p1 = tris[t, 1]
+        p2 = tris[t, 2]
+        ax = min_image(pos[p1, 0] - pos[p0, 0], Lx, iLx)
+        ay = min_image(pos[p1, 1] - pos[p0, 1], Ly, iLy)
+        az = pos[p1, 2] - pos[p0, 2]
+        bx = min_image(pos[p2, 0] - pos[p0, 0], Lx, iLx)
+        by = min_image(pos[p2, 1] - pos[p0, 1], Ly, iLy)
+        bz = pos[p2, 2] - pos[p0, 2]
+        mx = ay * bz - az * by
+        my = az * bx - ax * bz
+        mz = ax * by - ay * bx
+        mm = np.sqrt(mx * mx + my * my + mz * mz)
+        A = 0.5 * mm
+        n = (mx / mm, my / mm, mz / mm)
+        opp = ((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2,
+               bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az)
+        verts = (p0, p1, p2)
+        for v in range(3):
+            p = verts[v]
+            k = weight[t] * opp[v] / (4.0 * A)
+            for i in range(3):
+                H[p, i, i] += kappa / (4.0 * A)
+                for j in range(3):
+                    H[p, i, j] += k * n[i] * n[j]
+
+
+class AreaLiquid(Term):
+    """The liquid surface's area energy with a shape regulariser.
+
+    Parameters
+    ----------
+    triangles : (nt, 3) int64
+        Every triangle with a liquid vertex, counter-clockwise, rotated so that a triangle
+        with two sheet vertices lists them first (see :meth:`from_lattice`).
+    weight : (nt,) float64
+        ``w_T`` (units of gamma).
+    edge_share : (nt,) float64
+        ``beta_T`` of ``-beta_T |r_01|^2`` (gamma); sqrt3/12 on two-sheet-vertex triangles,
+        0 elsewhere.
+    regularization : float
+        ``kappa`` (dimensionless, in units of ``gamma A_ref``).
+    surface_tension : float
+        gamma (1 in reduced units); scales ``weight``, ``edge_share`` and ``kappa``.
+    """
+
+    name = "area_liquid"
+    internal = True
+
+    def __init__(self, triangles, weight, edge_share, regularization=DEFAULT_REGULARIZATION,
+                 surface_tension: float = 1.0):
+        self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
+        self.surface_tension = float(surface_tension)
+        self.weight = np.ascontiguousarray(weight, dtype=np.float64) * self.surface_tension
+        self.edge_share = (np.ascontiguousarray(edge_share, dtype=np.float64)
+                           * self.surface_tension)
+        self.regularization = float(regularization)
+        self.kappa = self.regularization * self.surface_tension
+
+    # ------------------------------------------------------------------ construction
+    @staticmethod
+    def triangle_weights(lattice, weighting: str = "springs_match"):
+        """(triangles, weight, edge_share) for a lattice.
+
+        ``"springs_match"`` (default): ``w = 1`` on every triangle with a liquid vertex, less
+        ``(sqrt3/12) |r_01|^2`` on the sheet edge of two-sheet-vertex triangles: the flat
+        lattice's forces equal the springs', particle by particle. ``"bond_share"``: ``w`` = the
+        triangle's share of liquid bonds (1, 1, 2/3 for 0, 1, 2 sheet vertices) on its own area
+        (same mean tension only; kept for comparison).
+        """
+        tris = np.asarray(lattice.triangles, np.int64)
+        sheet = np.asarray(lattice.is_sheet, bool)
+        ns = sheet[tris].sum(axis=1)
+        keep = ns < 3
+        tris, ns = tris[keep].copy(), ns[keep]
+        # rotate two-sheet triangles (cyclically: orientation kept) so the sheet edge is 0-1
+        two = np.flatnonzero(ns == 2)
+        liq = np.argmin(sheet[tris[two]], axis=1)  # position of the liquid vertex
+        shift = (liq + 1) % 3  # roll left by this many to put it last
+        for sh in (1, 2):
+            rows = two[shift == sh]
+            tris[rows] = np.roll(tris[rows], -sh, axis=1)
+        assert not sheet[tris[two, 2]].any()
+        if weighting == "springs_match":
+            w = np.ones(len(tris))
+            beta = np.where(ns == 2, EDGE_SHARE, 0.0)
+        elif weighting == "bond_share":
+            w = np.where(ns == 2, 2.0 / 3.0, 1.0)
+            beta = np.zeros(len(tris))
+        else:
+            raise ValueError(f"weighting {weighting!r}: expected 'springs_match' or 'bond_share'")
+        return tris, w, beta
+
+    @classmethod
+    def from_lattice(cls, lattice, regularization=DEFAULT_REGULARIZATION,
+                     weighting: str = "springs_match", surface_tension: float = 1.0):
+        tris, w, beta = cls.triangle_weights(lattice, weighting)
+        return cls(tris, w, beta, regularization, surface_tension)
+
+    @classmethod
+    def decide(cls, scene):
+        from ..scene import Decision
+
+        has_liquid = scene.lattice.n_sheet < scene.lattice.n
+        model = scene.config.liquid.model
+        if not has_liquid:
+            return Decision(False, "no liquid particle")
+        if model != "area":
+            return Decision(False, f"liquid.model = {model!r}: the springs carry the bath")
+        return Decision(True, (
+            "liquid.model = 'area': the bath's surface energy is gamma x its area (no shear "
+            f"modulus); shape regulariser kappa = {scene.config.liquid.area_regularization:g}"))
+
+    @classmethod
+    def build(cls, scene):
+        return cls.from_lattice(scene.lattice, scene.config.liquid.area_regularization)
+
+    @classmethod
+    def lammps(cls, scene=None):
+        raise LammpsRefusal("stock LAMMPS has no triangle-area surface energy "
+                            "(liquid.model = 'area'); export with liquid.model = 'springs'",
+                            key="liquid.model", value="area",
+                            expected='"springs" for a LAMMPS export')
+
+    # ------------------------------------------------------------------ numbers
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.triangles) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        area_liquid_kernel(pos, box, self.triangles, self.weight, self.edge_share, self.kappa,
+                           fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def hessian_blocks(self, pos, box, H):
+        _area_hessian_blocks(pos, box, self.triangles, self.weight, self.kappa, H)
+
+    def omega2_bound(self):
+        """Gershgorin on the equilateral reference: per vertex the area's out-of-plane block is
+        ``gamma/sqrt3`` per triangle, as the springs' ``k`` per bond, and its in-plane coupling
+        is of the same size; with six triangles per particle, three vertices each, the springs'
+        ``6 k`` bound with a factor 2 for triangles sheared or compressed to half their
+        equilateral area (the stiffness scales as ``|b|^2/A``) and the regulariser's
+        ``~kappa/A``."""
+        if len(self.triangles) == 0:
+            return 0.0
+        k = self.surface_tension / SQRT3
+        return 2.0 * (6.0 * k * float(self.weight.max()) / self.surface_tension
+                      + 6.0 * self.kappa / A_REF)
+
+    def params(self):
+        return {"surface_tension": self.surface_tension, "regularization": self.regularization,
+                "n_triangles": len(self.triangles),
+                "n_edge_triangles": int((self.edge_share != 0).sum())}
