@@ -1,0 +1,816 @@
+#!/usr/bin/env python
+"""Regime IV study of issue #12: where does the force in excess of the geometric model come from?
+
+R/l_c = 8 film of the validation study (gamma/Y = 1e-3, eps = 8e-4, domain R + 3 l_c), deep
+depths only (0.25 -> 2.5 l_curv, log-spaced), with the four model combinations
+(``film.model`` lattice / tension_field x ``liquid.model`` springs / area), probe radii l_c,
+0.67 l_c and 2a, and l_c/a = 3, 6 (12: estimate only). Each scene is one mdfilm config in
+``examples/regime4/`` (generated from ``SCENES`` by ``--write-configs``), run quasi-statically
+into ``runs/regime4/<scene>/`` (not committed; resumable from its checkpoint), analysed with
+``mdfilm analyze`` (regime fits + force budget), and reported in ``docs/REGIME_IV.md`` with
+``docs/regime4_table.csv``, ``docs/regime4_budget.csv``, ``docs/regime4_extrapolation.json``
+and the figures ``docs/regime4_*.png``.
+
+    .venv/bin/python scripts/regime4_study.py --write-configs
+    .venv/bin/python scripts/regime4_study.py --worker [--only A,B] [--budget-s 1800]
+    .venv/bin/python scripts/regime4_study.py --report
+
+``--worker`` runs the scenes (priority order) that are neither finished nor claimed by another
+live worker; several workers can run side by side (one numba thread each). A scene whose run
+exceeds ``--budget-s`` of wall time is interrupted (its checkpoint kept; ``--worker`` again
+resumes it) and, if it has recorded depths, its partial results are analysed as a *truncated*
+run (``runs/regime4/<scene>/truncated/``) so that the report can say how far it got.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import csv  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import shutil  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples" / "regime4"
+RUNS = ROOT / "runs" / "regime4"
+DOCS = ROOT / "docs"
+G = 9.81
+NU = 1.0 / 3.0
+GAMMA, RHO = 0.072, 1000.0
+LC = math.sqrt(GAMMA / (RHO * G))
+#: the paper's regime III coefficient C_III = 4.58 (gamma R)^(2/3) (rho g)^(1/3) and delta_***
+C3_PREFACTOR = 4.58
+D3_OVER_LCURV = 1.37
+
+MODELS = {"lat_spr": ("lattice", "springs"), "tf_spr": ("tension_field", "springs"),
+          "lat_area": ("lattice", "area"), "tf_area": ("tension_field", "area")}
+MODEL_LABEL = {"lat_spr": "paper's (lattice + springs)", "tf_spr": "tension-field + springs",
+               "lat_area": "lattice + area", "tf_area": "tension-field + area"}
+
+
+@dataclass
+class Scene:
+    """One scene: R/l_c, l_c/a, probe radius in l_c, model key, depths (l_curv)."""
+
+    R_lc: float
+    lc_a: float
+    probe_lc: float
+    model: str
+    priority: int
+    n_depths: int = 14
+    dmin: float = 0.25
+    dmax: float = 2.5
+    gY: float = 1e-3
+    eps: float = 8e-4
+    margin: float = 3.0
+    relax_ftol: float = 1e-3
+    archimedes_tol: float = 1e-4
+    relax_max_iter: int = 60000
+
+    @property
+    def name(self) -> str:
+        p = f"{self.probe_lc:.2f}".replace(".", "p")
+        return f"R{self.R_lc:g}_lca{self.lc_a:g}_probe{p}_{self.model}"
+
+    def si(self) -> dict:
+        R = self.R_lc * LC
+        Y = GAMMA / self.gY
+        B = self.eps * GAMMA ** 2 / (RHO * G)
+        t = math.sqrt(12.0 * (1.0 - NU ** 2) * B / Y)
+        lcurv = LC ** (2 / 3) * R ** (1 / 3)
+        film, liquid = MODELS[self.model]
+        return {
+            "film": {"radius": R, "thickness": t, "youngs_modulus": Y / t, "model": film},
+            "liquid": {"surface_tension": GAMMA, "density": RHO, "model": liquid},
+            "domain": {"half_width": R + self.margin * LC, "spacing": LC / self.lc_a},
+            "indenter": {"radius": self.probe_lc * LC, "depth": self.dmax * lcurv},
+            "protocol": {"mode": "quasistatic", "min_depth": self.dmin * lcurv,
+                         "n_depths": self.n_depths, "relax_ftol": self.relax_ftol,
+                         "archimedes_tol": self.archimedes_tol,
+                         "relax_max_iter": self.relax_max_iter},
+            "run": {"threads": 1},
+        }
+
+
+# Priority 1: what must-show 4 needs (both new models, R/l_c = 8, l_c/a = 3, probes l_c and
+# 2a = 0.67 l_c) and the paper's model beside them; 2: l_c/a = 4 and 6 (a -> 0 of the paper's
+# model, its 2a = 0.33 l_c probe); 3: the two single swaps; 4: the rest; 5: l_c/a = 12 (80k
+# particles: started early in a worker of its own, with a wall-time budget).
+SCENES = [
+    Scene(8, 3, 1.0, "lat_spr", 1), Scene(8, 3, 1.0, "tf_area", 1),
+    Scene(8, 3, 2 / 3, "tf_area", 1), Scene(8, 3, 2 / 3, "lat_spr", 1),
+    Scene(8, 6, 1.0, "lat_spr", 2), Scene(8, 6, 1 / 3, "lat_spr", 2),
+    Scene(8, 3, 1.0, "tf_spr", 3), Scene(8, 3, 1.0, "lat_area", 3),
+    Scene(8, 6, 1.0, "tf_area", 4), Scene(8, 6, 2 / 3, "lat_spr", 4),
+    Scene(8, 4, 1.0, "lat_spr", 2), Scene(8, 12, 1.0, "lat_spr", 5),
+]
+SCENES.sort(key=lambda s: s.priority)
+BY_NAME = {s.name: s for s in SCENES}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(float(f"{v:.10g}"))
+    return json.dumps(v)
+
+
+def config_text(sc: Scene) -> str:
+    lcurv = LC ** (2 / 3) * (sc.R_lc * LC) ** (1 / 3)
+    head = [f"# Regime IV study (issue #12), scene {sc.name}: generated by",
+            "#   .venv/bin/python scripts/regime4_study.py --write-configs",
+            f"# R/l_c = {sc.R_lc:g}, gamma/Y = {sc.gY:g}, eps = {sc.eps:g}, l_c/a = {sc.lc_a:g}, "
+            f"probe radius {sc.probe_lc:.3g} l_c, model {MODEL_LABEL[sc.model]},",
+            f"# {sc.n_depths} log-spaced depths {sc.dmin:g} -> {sc.dmax:g} l_curv "
+            f"(l_curv = {lcurv * 1e3:.3f} mm), domain R + {sc.margin:g} l_c.", ""]
+    out = head
+    for t, kv in sc.si().items():
+        out.append(f"[{t}]")
+        out += [f"{k} = {_fmt(v)}" for k, v in kv.items()]
+        out.append("")
+    return "\n".join(out)
+
+
+def write_configs() -> list:
+    EXAMPLES.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for sc in SCENES:
+        p = EXAMPLES / f"{sc.name}.toml"
+        p.write_text(config_text(sc))
+        paths.append(p)
+    return paths
+
+
+# ---------------------------------------------------------------------------------------------
+# Running (resumable, several workers side by side)
+# ---------------------------------------------------------------------------------------------
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
+
+
+def _claim(rd: Path) -> bool:
+    """Claim ``rd`` for this worker (a file holding our pid); a dead worker's claim is stale."""
+    rd.mkdir(parents=True, exist_ok=True)
+    cp = rd / "worker.pid"
+    for _ in range(2):
+        try:
+            fd = os.open(cp, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(cp.read_text().strip() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and _alive(pid):
+                return False
+            cp.unlink(missing_ok=True)
+            continue
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        return True
+    return False
+
+
+def _meta_path(rd: Path) -> Path:
+    return rd / "study_meta.json"
+
+
+def _load() -> list:
+    return Path("/proc/loadavg").read_text().split()[:3]
+
+
+def _run_one(sc: Scene, budget_s: float, log) -> dict:
+    from mdfilm.sweep import run_complete
+
+    cfg = EXAMPLES / f"{sc.name}.toml"
+    rd = RUNS / sc.name
+    meta = json.loads(_meta_path(rd).read_text()) if _meta_path(rd).exists() else {}
+    if run_complete(rd) and (rd / "analysis" / "summary.json").exists():
+        log(f"{sc.name}: finished before")
+        return meta
+    resume = (rd / "checkpoint.h5").exists()
+    cmd = [str(ROOT / ".venv" / "bin" / "mdfilm"), "run", str(cfg), "--out", str(rd), "-q",
+           "--threads", "1"] + (["--resume"] if resume else ["--overwrite"])
+    t0 = time.time()
+    meta.setdefault("attempts", []).append({"started": time.strftime("%H:%M:%S", time.gmtime()),
+                                            "load_before": _load(), "resume": resume})
+    log(f"{sc.name}: {'resuming' if resume else 'starting'} ({time.strftime('%H:%M:%S')} UTC)")
+    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    interrupted = False
+    while proc.poll() is None:
+        if time.time() - t0 > budget_s:
+            proc.send_signal(signal.SIGINT)  # run.py closes its files and keeps a checkpoint
+            interrupted = True
+            try:
+                proc.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+            break
+        time.sleep(5)
+    wall = time.time() - t0
+    at = meta["attempts"][-1]
+    at.update(wall_s=wall, load_after=_load(), returncode=proc.returncode,
+              interrupted=interrupted)
+    meta["wall_time_s"] = sum(a.get("wall_s", 0.0) for a in meta["attempts"])
+    if run_complete(rd):
+        subprocess.run([str(ROOT / ".venv" / "bin" / "mdfilm"), "analyze", str(rd), "-q",
+                        "--no-pictures"], cwd=ROOT)
+        meta["status"] = "finished"
+    else:
+        meta["status"] = "interrupted" if interrupted else f"failed (rc {proc.returncode})"
+        salvage(rd, log)
+    _meta_path(rd).write_text(json.dumps(meta, indent=1))
+    log(f"{sc.name}: {meta['status']} after {wall:.0f} s")
+    return meta
+
+
+def salvage(rd: Path, log) -> None:
+    """Analyse the recorded depths of an unfinished run: copies of its ``*.partial`` results
+    under their final names in ``rd/truncated/`` (the run itself stays resumable)."""
+    tr = rd / "truncated"
+    fp, tp = rd / "force.csv.partial", rd / "trajectory.h5.partial"
+    if not (fp.exists() and tp.exists()):
+        return
+    rows = fp.read_text().strip().splitlines()
+    if len(rows) < 3:
+        return
+    tr.mkdir(exist_ok=True)
+    shutil.copyfile(fp, tr / "force.csv")
+    shutil.copyfile(tp, tr / "trajectory.h5")
+    for extra in ("run.log",):
+        if (rd / extra).exists():
+            shutil.copyfile(rd / extra, tr / extra)
+    r = subprocess.run([str(ROOT / ".venv" / "bin" / "mdfilm"), "analyze", str(tr), "-q",
+                        "--no-pictures"], cwd=ROOT, capture_output=True, text=True)
+    log(f"{rd.name}: truncated analysis ({len(rows) - 1} depths) rc {r.returncode} "
+        f"{r.stderr.strip()[-300:]}")
+
+
+def worker(only=None, budget_s: float = 1800.0, log=print) -> None:
+    for sc in SCENES:
+        if only and sc.name not in only:
+            continue
+        rd = RUNS / sc.name
+        if not _claim(rd):
+            continue
+        try:
+            _run_one(sc, budget_s, log)
+        finally:
+            (rd / "worker.pid").unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Numbers (pure functions of arrays: tested in tests/test_regime4_study.py)
+# ---------------------------------------------------------------------------------------------
+
+def ratio_at(x, y, x0):
+    """``y`` at ``x0`` by linear interpolation in (ln x, y); None outside the data (5 % slack)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(x) & np.isfinite(y) & (x > 0)
+    x, y = x[ok], y[ok]
+    if len(x) < 2 or not (x.min() / 1.05 <= x0 <= x.max() * 1.05):
+        return None
+    o = np.argsort(x)
+    return float(np.interp(math.log(x0), np.log(x[o]), y[o]))
+
+
+def extrapolate(h, y, forms=("linear", "quadratic", "power")) -> dict:
+    """a -> 0 of ``y(h)`` (``h`` = a/l_c) by least squares of ``y0 + c h^p``.
+
+    ``linear`` p = 1 and ``quadratic`` p = 2 (each with its 1-sigma ``y0`` uncertainty from
+    the fit's covariance when there are more points than parameters); ``power``: p free
+    (needs >= 3 points; with exactly 3 it interpolates). ``form_spread`` is half the range of
+    the forms' ``y0``: the uncertainty from the choice of form.
+    """
+    h, y = np.asarray(h, float), np.asarray(y, float)
+    ok = np.isfinite(h) & np.isfinite(y)
+    h, y = h[ok], y[ok]
+    out = {"h": h.tolist(), "y": y.tolist(), "fits": {}}
+    for form in forms:
+        if form in ("linear", "quadratic"):
+            p = 1.0 if form == "linear" else 2.0
+            if len(h) < 2:
+                continue
+            A = np.stack([np.ones_like(h), h ** p], axis=1)
+            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+            dof = len(h) - 2
+            err = None
+            if dof > 0:
+                r = y - A @ coef
+                s2 = float(r @ r) / dof
+                cov = s2 * np.linalg.inv(A.T @ A)
+                err = float(math.sqrt(cov[0, 0]))
+            out["fits"][form] = {"y0": float(coef[0]), "c": float(coef[1]), "p": p,
+                                 "y0_err": err, "dof": dof}
+        elif form == "power" and len(h) >= 3:
+            best = None
+            for p in np.linspace(0.25, 4.0, 376):
+                A = np.stack([np.ones_like(h), h ** p], axis=1)
+                coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+                r = y - A @ coef
+                ss = float(r @ r)
+                if best is None or ss < best[0] - 1e-15:
+                    best = (ss, p, coef)
+            ss, p, coef = best
+            out["fits"]["power"] = {"y0": float(coef[0]), "c": float(coef[1]), "p": float(p),
+                                    "y0_err": None, "dof": len(h) - 3}
+    y0s = [f["y0"] for f in out["fits"].values()]
+    if y0s:
+        best = out["fits"].get("linear") or next(iter(out["fits"].values()))
+        out["y0"] = best["y0"]
+        out["fit_err"] = best["y0_err"]
+        out["form_spread"] = 0.5 * (max(y0s) - min(y0s))
+    return out
+
+
+def excess_split(F, F_geo, edge_sheet, edge_liquid, edge_gravity, edge_residual,
+                 model_vertical) -> dict:
+    """Where the excess ``F - F_geo`` is carried, at the circle just inside the film's edge.
+
+    The simulation: F = F (sheet + liquid + gravity + residual) across that circle (fractions
+    of F from the force budget). The model: F_geo = P_model + G_model with P_model = 2 pi gamma
+    R sin(psi(W)) its surface pull at the edge (``model_vertical``, N) and G_model = F_geo -
+    P_model the buoyancy inside. So the excess splits exactly into the surface pull's excess,
+    F (sheet + liquid) - P_model, the buoyancy's excess, F gravity - G_model, and the residual.
+    """
+    pull = F * (edge_sheet + edge_liquid)
+    return {"excess": F - F_geo, "pull": pull - model_vertical,
+            "pull_sheet": F * edge_sheet, "pull_liquid": F * edge_liquid,
+            "gravity": F * edge_gravity - (F_geo - model_vertical),
+            "residual": F * edge_residual}
+
+
+# ---------------------------------------------------------------------------------------------
+# Collecting the runs
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class Result:
+    sc: Scene
+    dir: Path
+    truncated: bool
+    s: object
+    cfg: object
+    x: np.ndarray          # depth / l_curv
+    depth: np.ndarray      # m
+    F: np.ndarray          # N
+    Fgeo: np.ndarray       # N (NaN outside the model's range)
+    Wgeo: np.ndarray       # model edge radius (m)
+    n_iter: np.ndarray
+    W: np.ndarray
+    summary: dict
+    meta: dict
+
+    @property
+    def ratio(self):
+        return self.F / self.Fgeo
+
+
+def collect(log=print) -> list:
+    from mdfilm import theory
+    from mdfilm.analysis.reader import RunDir
+    from mdfilm.io.runfiles import read_force_csv
+    from mdfilm.sweep import run_complete
+
+    out = []
+    for sc in SCENES:
+        rd = RUNS / sc.name
+        src, trunc = rd, False
+        if not (run_complete(rd) and (rd / "analysis" / "summary.json").exists()):
+            src, trunc = rd / "truncated", True
+            if not (src / "analysis" / "summary.json").exists():
+                log(f"report: {sc.name}: no results")
+                continue
+        with RunDir(src) as r:
+            cfg = r.config
+        s = cfg.scales
+        cols = read_force_csv(src / "force.csv")
+        load = cols["phase"] != "unload"
+        cols = {k: np.asarray(v)[load] for k, v in cols.items()}
+        depth = np.asarray(cols["depth"], float)
+        Fg, Wg = np.full(len(depth), np.nan), np.full(len(depth), np.nan)
+        for i, d in enumerate(depth):
+            try:
+                gm = theory.geometric_model(d, s)
+                Fg[i], Wg[i] = float(gm.force[0]), float(gm.edge_radius[0])
+            except (RuntimeError, ValueError):
+                pass
+        meta = json.loads(_meta_path(rd).read_text()) if _meta_path(rd).exists() else {}
+        out.append(Result(sc, src, trunc, s, cfg, depth / s.curvature_length, depth,
+                          np.asarray(cols["force"], float), Fg, Wg,
+                          np.asarray(cols["n_iter"], float),
+                          np.asarray(cols["edge_radius"], float),
+                          json.loads((src / "analysis" / "summary.json").read_text()), meta))
+    return out
+
+
+def budget_rows(r: Result) -> list:
+    """Per recorded depth: the force budget's numbers and the excess split (SI)."""
+    fb = r.summary.get("force_budget") or {}
+    rows = []
+    for fr in fb.get("frames", []):
+        d = fr.get("depth")
+        if d is None or not fr.get("force"):
+            continue
+        i = int(np.argmin(np.abs(r.depth - d)))
+        Fg = r.Fgeo[i]
+        e = fr.get("edge") or {}
+        ins = fr.get("at_edge_inside") or {}
+        row = {"scene": r.sc.name, "x": d / r.s.curvature_length, "depth": d,
+               "F": fr["force"], "F_geo": Fg, "ratio": fr["force"] / Fg,
+               "closes": fr.get("closes"), "max_res": fr.get("max_residual_over_force"),
+               "n_iter": r.n_iter[i], "edge_radius": e.get("radius"),
+               "model_edge_radius": r.Wgeo[i], "tension_over_gamma": e.get("tension_over_gamma"),
+               "angle_deg": e.get("meniscus_angle_force_deg"),
+               "model_angle_deg": e.get("model_angle_deg"),
+               "u_surface_over_model": (fr.get("energies") or {}).get("u_surface_over_model"),
+               "u_gravity_over_model": (fr.get("energies") or {}).get("u_gravity_over_model")}
+        mv = e.get("model_vertical_at_edge_over_force")
+        if ins and mv is not None and np.isfinite(Fg):
+            F = fr["force"]
+            sp = excess_split(F, Fg, ins["sheet"] or 0.0, ins["liquid"] or 0.0,
+                              ins["gravity"] or 0.0, ins["residual"] or 0.0, mv * F)
+            row.update({f"ex_{k}": v / Fg for k, v in sp.items()})
+            for t, v in (ins.get("by_term") or {}).items():
+                row[f"edge_{t}"] = v   # fraction of F carried across the edge by term t
+        rows.append(row)
+    return rows
+
+
+def scene_row(r: Result) -> dict:
+    su = r.summary
+    s = r.s
+    reg, tr = su.get("regimes", {}), su.get("transitions", {})
+    d3 = (tr.get("delta_3star") or {}).get("value")
+    c3 = (reg.get("III") or {}).get("value")
+    ratio = r.ratio
+    x3 = d3 / s.curvature_length if d3 else None
+    # must-show 4: max F/F_geo from the fitted delta_*** (the predicted one if none) to 2.5
+    xlo = x3 if x3 else D3_OVER_LCURV
+    sel = (r.x >= xlo * 0.999) & np.isfinite(ratio)
+    fb = su.get("force_budget") or {}
+    wc = fb.get("worst_frame") or {}
+    n = r.n_iter
+    row = {"scene": r.sc.name, "model": r.sc.model, "R_lc": r.sc.R_lc, "lc_a": r.sc.lc_a,
+           "probe_lc": r.sc.probe_lc, "N": r.cfg.n_particles, "truncated": r.truncated,
+           "depths_done": len(r.x), "depths_planned": r.sc.n_depths,
+           "x_max": float(r.x.max()), "wall_s": r.meta.get("wall_time_s"),
+           "evals_median": float(np.median(n)) if len(n) else None,
+           "evals_max": float(n.max()) if len(n) else None,
+           "evals_total": float(n.sum()),
+           "budget_closes": fb.get("closes_on_every_frame"),
+           "worst_residual": wc.get("max_residual_over_force"),
+           "not_converged": int(np.sum(n >= r.sc.relax_max_iter)),
+           "C_III": c3, "C_III_pred": s.coeff_III_paper,
+           "C_III_ratio": c3 / s.coeff_III_paper if c3 else None,
+           "d3_over_lcurv": x3, "d3_ratio": x3 / D3_OVER_LCURV if x3 else None,
+           "IV_reason": None if (reg.get("IV") or {}).get("value") else
+           (reg.get("IV") or {}).get("reason"),
+           "max_ratio_beyond_d3": float(ratio[sel].max()) if sel.any() else None,
+           "ratio_beyond_from": xlo}
+    for x0 in (0.3, 0.8, 1.0, 1.37, 2.0, 2.5):
+        row[f"ratio_{x0:g}"] = ratio_at(r.x, ratio, x0)
+    row["exp_local_1p16_1p4"] = None
+    lf = np.log(r.F)
+    for i in range(1, len(r.x)):
+        if r.x[i - 1] < 1.4 <= r.x[i] * 1.02:
+            row["exp_local_1p16_1p4"] = float((lf[i] - lf[i - 1]) /
+                                              math.log(r.x[i] / r.x[i - 1]))
+    return row
+
+
+# ---------------------------------------------------------------------------------------------
+# The report
+# ---------------------------------------------------------------------------------------------
+
+#: The discussion of docs/REGIME_IV.md (written from the tables below; kept here so that
+#: ``--report`` regenerates the whole document).
+NARRATIVE = """(to be written from the results)"""
+
+
+def _n(v, fmt="{:.3g}"):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return fmt.format(v)
+
+
+def _wall(v):
+    if v is None:
+        return "–"
+    return f"{v:.0f} s" if v < 120 else f"{v / 60:.1f} min"
+
+
+def _md_table(head, rows):
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _write_csv(path, rows):
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k) for k in keys})
+
+
+def figures(results, budgets, extra) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    made = []
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    for r in results:
+        lab = f"{MODEL_LABEL[r.sc.model]}, ℓc/a={r.sc.lc_a:g}, probe {r.sc.probe_lc:.2f}ℓc" + \
+              (" (trunc.)" if r.truncated else "")
+        ls = {"lat_spr": "-", "tf_area": "--", "tf_spr": "-.", "lat_area": ":"}[r.sc.model]
+        ax[0].plot(r.x, r.ratio, ls, marker="o", ms=3, label=lab)
+        ax[1].loglog(r.x, r.F / r.s.plateau_IV, ls, marker="o", ms=3)
+    if results:
+        s = results[0].s
+        xs = np.geomspace(0.2, 2.6, 60)
+        from mdfilm import theory
+        Fm = []
+        for x in xs:
+            try:
+                Fm.append(float(theory.geometric_model(x * s.curvature_length, s).force[0]))
+            except (RuntimeError, ValueError):
+                Fm.append(np.nan)
+        ax[1].loglog(xs, np.array(Fm) / s.plateau_IV, "k-", lw=2, label="geometric model")
+        ax[1].legend(fontsize=8)
+    ax[0].axhline(1.0, color="k", lw=1)
+    ax[0].axhline(1.15, color="gray", lw=1, ls=":")
+    ax[0].axvline(D3_OVER_LCURV, color="gray", lw=1, ls=":")
+    ax[0].set_xscale("log")
+    ax[0].set_xlabel("δ / ℓ_curv")
+    ax[0].set_ylabel("F / F_geo")
+    ax[0].legend(fontsize=6)
+    ax[1].set_xlabel("δ / ℓ_curv")
+    ax[1].set_ylabel("F / 2πγR")
+    fig.tight_layout()
+    p = DOCS / "regime4_force.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    made.append(p)
+
+    # excess split vs depth, one panel per scene with a budget
+    show = [r for r in results if any("ex_excess" in b for b in budgets.get(r.sc.name, []))]
+    if show:
+        n = len(show)
+        nc = min(4, n)
+        nr = (n + nc - 1) // nc
+        fig, axs = plt.subplots(nr, nc, figsize=(3.3 * nc, 2.8 * nr), squeeze=False)
+        for k, r in enumerate(show):
+            a = axs[k // nc][k % nc]
+            b = [x for x in budgets[r.sc.name] if "ex_excess" in x]
+            xx = [x["x"] for x in b]
+            for key, lab in (("ex_excess", "F−F_geo"), ("ex_pull", "surface pull at edge"),
+                             ("ex_gravity", "buoyancy inside edge"), ("ex_residual", "residual")):
+                a.plot(xx, [x[key] for x in b], marker="o", ms=3, label=lab)
+            a.axhline(0, color="k", lw=0.8)
+            a.set_xscale("log")
+            a.set_title(f"{r.sc.model} ℓc/a={r.sc.lc_a:g} p={r.sc.probe_lc:.2f}", fontsize=8)
+            a.set_xlabel("δ/ℓ_curv", fontsize=8)
+            if k == 0:
+                a.set_ylabel("/ F_geo", fontsize=8)
+                a.legend(fontsize=6)
+        for k in range(n, nr * nc):
+            axs[k // nc][k % nc].axis("off")
+        fig.tight_layout()
+        p = DOCS / "regime4_excess.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        made.append(p)
+
+    ex = extra.get("extrapolation", {})
+    pts = [(k, v) for k, v in ex.items() if v.get("h")]
+    if pts:
+        fig, a = plt.subplots(figsize=(5, 3.8))
+        for k, v in pts:
+            h = np.asarray(v["h"])
+            a.plot(h, v["y"], "o", label=k)
+            hh = np.linspace(0, max(h) * 1.05, 50)
+            for form, f in v["fits"].items():
+                a.plot(hh, f["y0"] + f["c"] * hh ** f["p"], lw=0.8,
+                       label=f"{k}: {form} → {f['y0']:.3g}")
+        a.set_xlabel("a / ℓc")
+        a.set_ylabel("F / F_geo")
+        a.set_xlim(left=0)
+        a.legend(fontsize=6)
+        fig.tight_layout()
+        p = DOCS / "regime4_extrapolation.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        made.append(p)
+    return made
+
+
+def report(log=print) -> None:
+    results = collect(log)
+    rows = [scene_row(r) for r in results]
+    budgets = {r.sc.name: budget_rows(r) for r in results}
+    DOCS.mkdir(exist_ok=True)
+    _write_csv(DOCS / "regime4_table.csv", rows)
+    _write_csv(DOCS / "regime4_budget.csv", [b for v in budgets.values() for b in v])
+    # a -> 0 of the paper's model at fixed physical probe l_c, at delta_*** (1.37 l_curv)
+    # and at 2.5 l_curv
+    extra = {"extrapolation": {}}
+    pm = sorted([r for r in rows if r["model"] == "lat_spr" and abs(r["probe_lc"] - 1) < 1e-6
+                 and not r["truncated"]], key=lambda r: -r["lc_a"])
+    for x0 in (1.37, 2.5):
+        h = [1.0 / r["lc_a"] for r in pm if r[f"ratio_{x0:g}"] is not None]
+        y = [r[f"ratio_{x0:g}"] for r in pm if r[f"ratio_{x0:g}"] is not None]
+        extra["extrapolation"][f"paper model, probe l_c, {x0:g} l_curv"] = extrapolate(h, y)
+    (DOCS / "regime4_extrapolation.json").write_text(json.dumps(extra, indent=1))
+    figs = figures(results, budgets, extra)
+    write_doc(results, rows, budgets, extra, figs)
+    log(f"wrote docs/REGIME_IV.md, {len(rows)} scenes")
+
+
+def write_doc(results, rows, budgets, extra, figs) -> None:
+    L = ["# Regime IV: where the force in excess of the geometric model comes from (issue #12)",
+         "",
+         "Generated by `scripts/regime4_study.py --report` from the runs in `runs/regime4/` "
+         "(configs: `examples/regime4/`). Tables: `docs/regime4_table.csv` (per scene), "
+         "`docs/regime4_budget.csv` (per depth: force budget and excess split), "
+         "`docs/regime4_extrapolation.json`.", "",
+         "## The scenes", "",
+         "The R8_g1e-3 film of docs/VALIDATION.md: R/ℓc = 8, γ/Y = 1e-3, ε = 8e-4, "
+         "domain R + 3 ℓc, quasi-static, depths log-spaced 0.25 → 2.5 ℓ_curv (14 planned), "
+         "FIRE to max force < 1e-3 γa (relax_ftol; ≲ 0.02·F/√N needs ≲ 0.013 γa at the first "
+         "depth, F ≈ 40 γa, N = 5,016) and |F − ρgV|/F < 1e-4, at most 60,000 iterations per "
+         "depth; one numba thread per run, four to five runs side by side on the 2-core machine "
+         "shared with other helpers (load 5–8): wall times are loaded-machine times. "
+         "Models: film `lattice` (Seung–Nelson bonds) or `tension_field`; liquid `springs` or "
+         "`area` (κ = 0.01, the default). Probe radius in ℓc (the contact sphere's floor is 2a).",
+         ""]
+    head = ["scene", "model", "ℓc/a", "probe/ℓc", "N", "depths", "δ_max/ℓ_curv", "wall",
+            "evals/depth (median, max)", "at cap", "budget closes (worst res/F)"]
+    L.append(_md_table(head, [[r["scene"], MODEL_LABEL[r["model"]], _n(r["lc_a"], "{:g}"),
+                               _n(r["probe_lc"], "{:.2f}"), r["N"],
+                               f"{r['depths_done']}/{r['depths_planned']}"
+                               + (" (truncated)" if r["truncated"] else ""),
+                               _n(r["x_max"], "{:.2f}"), _wall(r["wall_s"]),
+                               f"{_n(r['evals_median'], '{:.0f}')}, {_n(r['evals_max'], '{:.0f}')}",
+                               r["not_converged"],
+                               f"{_n(r['budget_closes'])} ({_n(r['worst_residual'], '{:.2%}')})"]
+                              for r in rows]))
+    L += ["", "## F / F_geo", "",
+          "F_geo: `mdfilm.theory.geometric_model` (the paper's functional) at the same depth. "
+          "Interpolated in ln δ between recorded depths.", ""]
+    head = ["scene", "0.3", "0.8", "1.0", "1.37", "2.0", "2.5", "d ln F/d ln δ at 1.4"]
+    L.append(_md_table(head, [[r["scene"]] + [_n(r[f"ratio_{x:g}"], "{:.3f}")
+                                              for x in (0.3, 0.8, 1.0, 1.37, 2.0, 2.5)]
+                              + [_n(r["exp_local_1p16_1p4"], "{:.2f}")] for r in rows]))
+    for p in figs:
+        if p.name == "regime4_force.png":
+            L += ["", f"![F/F_geo and F/2πγR]({p.name})"]
+    L += ["", "## Must-show 4: regime IV with the tension-field sheet and the area liquid", "",
+          "Fits by `mdfilm.analysis.regimes` (as `mdfilm analyze` does): C_III against "
+          "4.58 (γR)^{2/3}(ρg)^{1/3}, δ_*** the crossing of the III and IV fits against "
+          "1.37 ℓ_curv; max F/F_geo from δ_*** (fitted, else 1.37 ℓ_curv) to the deepest depth.",
+          ""]
+    head = ["scene", "C_III/pred", "δ_***/ℓ_curv (ratio to 1.37)", "max F/F_geo beyond δ_***",
+            "≤ 1.15?", "δ_*** within 20 %?", "C_III within 5 %?", "regime IV fit"]
+    trows = []
+    for r in rows:
+        ok1 = r["max_ratio_beyond_d3"] is not None and r["max_ratio_beyond_d3"] <= 1.15 \
+            and r["x_max"] >= 2.45
+        trows.append([r["scene"], _n(r["C_III_ratio"], "{:.3f}"),
+                      f"{_n(r['d3_over_lcurv'], '{:.2f}')} ({_n(r['d3_ratio'], '{:.2f}')})",
+                      _n(r["max_ratio_beyond_d3"], "{:.3f}"),
+                      ("yes" if ok1 else "no") + ("" if r["x_max"] >= 2.45 else
+                                                  f" (data end at {r['x_max']:.2f} ℓ_curv)"),
+                      _n(r["d3_ratio"] is not None and abs(r["d3_ratio"] - 1) <= 0.2),
+                      _n(r["C_III_ratio"] is not None and abs(r["C_III_ratio"] - 1) <= 0.05),
+                      "found" if r["IV_reason"] is None else r["IV_reason"][:90]])
+    L.append(_md_table(head, trows))
+    L += ["", "## The force budget: who carries the excess", "",
+          "At the circle just inside the film's edge (radius W, the force budget's "
+          "`at_edge_inside`), the simulation's force is F = P_sheet + P_liquid + G + res "
+          "(surface pull across the circle, buoyancy of the liquid inside it, residual). The "
+          "geometric model's is F_geo = P_model + G_model with P_model = 2πγR sin ψ_model(W) "
+          "(`model_vertical_at_edge_over_force`). So F − F_geo = (P − P_model) + (G − G_model) "
+          "+ res exactly. Columns are in units of F_geo; 'sheet'/'liquid' are the vertical "
+          "pulls across the circle by the sheet's and the liquid's terms (fractions of F), "
+          "T/γ the edge tension, ψ the meniscus angle (force direction) against the model's "
+          "at the same W, W/W_model the edge radius against the model's.", ""]
+    head = ["scene", "δ/ℓ_curv", "F/F_geo", "excess", "pull − model", "buoyancy − model",
+            "res", "sheet, liquid pull (/F)", "T/γ", "ψ, ψ_model (deg)", "W/W_model",
+            "U_s/model, U_g/model"]
+    brows = []
+    for r in rows:
+        b = [x for x in budgets.get(r["scene"], []) if "ex_excess" in x]
+        for x0 in (0.8, 1.4, 2.5):
+            if not b:
+                continue
+            x = min(b, key=lambda q: abs(math.log(q["x"] / x0)))
+            if abs(math.log(x["x"] / x0)) > 0.15:
+                continue
+            brows.append([r["scene"], _n(x["x"], "{:.2f}"), _n(x["ratio"], "{:.3f}"),
+                          _n(x["ex_excess"], "{:+.3f}"), _n(x["ex_pull"], "{:+.3f}"),
+                          _n(x["ex_gravity"], "{:+.3f}"), _n(x["ex_residual"], "{:+.3f}"),
+                          f"{_n(x['ex_pull_sheet'] * x['F_geo'] / x['F'], '{:.2f}')}, "
+                          f"{_n(x['ex_pull_liquid'] * x['F_geo'] / x['F'], '{:.2f}')}",
+                          _n(x["tension_over_gamma"], "{:.3f}"),
+                          f"{_n(x['angle_deg'], '{:.1f}')}, {_n(x['model_angle_deg'], '{:.1f}')}",
+                          _n(x["edge_radius"] / x["model_edge_radius"]
+                             if x["edge_radius"] and x["model_edge_radius"] else None,
+                             "{:.3f}"),
+                          f"{_n(x['u_surface_over_model'], '{:.2f}')}, "
+                          f"{_n(x['u_gravity_over_model'], '{:.2f}')}"])
+    L.append(_md_table(head, brows))
+    # by term at the edge
+    L += ["", "Vertical force carried across the circle just inside the edge, by term "
+          "(fractions of F):", ""]
+    terms = []
+    for v in budgets.values():
+        for x in v:
+            terms += [k[5:] for k in x if k.startswith("edge_") and k != "edge_radius"
+                      and k[5:] not in terms]
+    trow = []
+    for r in rows:
+        b = [x for x in budgets.get(r["scene"], []) if "ex_excess" in x]
+        for x0 in (1.4, 2.5):
+            if not b:
+                continue
+            x = min(b, key=lambda q: abs(math.log(q["x"] / x0)))
+            if abs(math.log(x["x"] / x0)) > 0.15:
+                continue
+            trow.append([r["scene"], _n(x["x"], "{:.2f}")] +
+                        [_n(x.get(f"edge_{t}"), "{:+.3f}") for t in terms])
+    L.append(_md_table(["scene", "δ/ℓ_curv"] + terms, trow))
+    for p in figs:
+        if p.name == "regime4_excess.png":
+            L += ["", f"![excess split]({p.name})"]
+    L += ["", "## Must-show 5: the paper's model as a → 0", "",
+          "F/F_geo of the paper's model (lattice + springs), probe radius ℓc fixed "
+          "physically, against h = a/ℓc; fits y0 + c·h^p (linear p = 1, quadratic p = 2, "
+          "p free). 'fit ±' is the 1-σ of y0 from the linear fit's covariance (when it has "
+          "degrees of freedom); 'form ±' half the spread of y0 over the forms.", ""]
+    erows = []
+    for k, v in extra["extrapolation"].items():
+        pts = ", ".join(f"{1 / h:.0f}: {y:.3f}" for h, y in zip(v["h"], v["y"]))
+        fits = "; ".join(f"{f}: {d['y0']:.3f}" + (f" (p = {d['p']:.2f})" if f == "power"
+                                                   else "")
+                         for f, d in v["fits"].items())
+        erows.append([k, pts or "–", fits or "–", _n(v.get("y0"), "{:.3f}"),
+                      _n(v.get("fit_err"), "{:.3f}"), _n(v.get("form_spread"), "{:.3f}")])
+    L.append(_md_table(["quantity", "ℓc/a: F/F_geo", "a → 0 by form", "a → 0 (linear)",
+                        "fit ±", "form ±"], erows))
+    for p in figs:
+        if p.name == "regime4_extrapolation.png":
+            L += ["", f"![a -> 0]({p.name})"]
+    L += ["", "## Discussion", "", NARRATIVE.strip(), ""]
+    (DOCS / "REGIME_IV.md").write_text("\n".join(L))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--write-configs", action="store_true")
+    ap.add_argument("--worker", action="store_true")
+    ap.add_argument("--only", default=None, help="comma-separated scene names")
+    ap.add_argument("--budget-s", type=float, default=1800.0,
+                    help="wall-time budget of one run before it is interrupted")
+    ap.add_argument("--report", action="store_true")
+    args = ap.parse_args(argv)
+    only = set(args.only.split(",")) if args.only else None
+    if args.write_configs:
+        for p in write_configs():
+            print(p.relative_to(ROOT))
+    if args.worker:
+        worker(only, args.budget_s, log=lambda s: print(s, flush=True))
+    if args.report:
+        report()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
