@@ -114,6 +114,12 @@ SCENES = [
     Scene(8, 3, 1.0, "tf_spr", 3), Scene(8, 3, 1.0, "lat_area", 3),
     Scene(8, 6, 1.0, "tf_area", 4), Scene(8, 6, 2 / 3, "lat_spr", 4),
     Scene(8, 4, 1.0, "lat_spr", 2), Scene(8, 12, 1.0, "lat_spr", 5),
+    # added once the first runs showed the new terms relax in ~10^3-10^4 iterations per depth:
+    # the new models' own a -> 0 and probe series, and R/l_c = 16
+    Scene(8, 4, 1.0, "tf_area", 3), Scene(8, 6, 1 / 3, "tf_area", 3),
+    Scene(16, 3, 1.0, "lat_spr", 3), Scene(16, 3, 1.0, "tf_area", 3),
+    Scene(8, 6, 2 / 3, "tf_area", 4), Scene(16, 3, 2 / 3, "tf_area", 4),
+    Scene(16, 3, 1.0, "tf_spr", 4), Scene(16, 3, 1.0, "lat_area", 4),
 ]
 SCENES.sort(key=lambda s: s.priority)
 BY_NAME = {s.name: s for s in SCENES}
@@ -438,7 +444,12 @@ def budget_rows(r: Result) -> list:
                "F": fr["force"], "F_geo": Fg, "ratio": fr["force"] / Fg,
                "closes": fr.get("closes"), "max_res": fr.get("max_residual_over_force"),
                "n_iter": r.n_iter[i], "edge_radius": e.get("radius"),
-               "model_edge_radius": r.Wgeo[i], "tension_over_gamma": e.get("tension_over_gamma"),
+               "model_edge_radius": r.Wgeo[i],
+               "tension_over_gamma": e.get("tension_over_gamma"),
+               # the horizontal pull of the liquid on the film's edge, 2 pi W T, against the
+               # geometric model's 2 pi gamma R (the paper's functional: the plateau force)
+               "edge_pull_over_model": None if e.get("pull_outward") is None else
+               e["pull_outward"] / r.s.plateau_IV,
                "angle_deg": e.get("meniscus_angle_force_deg"),
                "model_angle_deg": e.get("model_angle_deg"),
                "u_surface_over_model": (fr.get("energies") or {}).get("u_surface_over_model"),
@@ -453,6 +464,40 @@ def budget_rows(r: Result) -> list:
                 row[f"edge_{t}"] = v   # fraction of F carried across the edge by term t
         rows.append(row)
     return rows
+
+
+def curve_rows(r: Result, r_over_R=(0.25, 0.5)) -> list:
+    """From the analysed frames' F(r) curves nearest 1.4 l_curv and the deepest: the vertical
+    force carried across r by the sheet's in-plane term, bending and the liquid, and the
+    buoyancy inside r, against the model's (units of F_geo)."""
+    curves = (r.summary.get("force_budget") or {}).get("curves") or []
+    if not curves:
+        return []
+    picks = {id(max(curves, key=lambda c: c["depth"])): None}
+    near = min(curves, key=lambda c: abs(math.log(c["depth"] / (1.4 * r.s.curvature_length))))
+    picks[id(near)] = None
+    out = []
+    for c in sorted([c for c in curves if id(c) in picks], key=lambda c: c["depth"]):
+        mf = c.get("model_force")
+        if not mf or not c.get("model_r"):
+            continue
+        rr = np.asarray(c["r"])
+        for q in r_over_R:
+            r0 = q * r.s.film_radius
+            i = int(np.argmin(np.abs(rr - r0)))
+            mr = np.asarray(c["model_r"])
+            j = int(np.argmin(np.abs(mr - r0)))
+            ms = c["model_carried"][j]
+            inplane = sum(c["carried"][t][i] for t in ("stretch", "tension_field")
+                          if t in c["carried"])
+            liq = sum(c["carried"][t][i] for t in ("liquid_springs", "area_liquid",
+                                                    "area_regularization") if t in c["carried"])
+            out.append({"x": c["depth"] / r.s.curvature_length, "r_over_R": rr[i] / r.s.film_radius,
+                        "in_plane": inplane / mf,
+                        "bending": c["carried"].get("bending", [0.0] * len(rr))[i] / mf,
+                        "liquid": liq / mf, "model_sheet": ms / mf,
+                        "gravity": c["gravity"][i] / mf, "model_gravity": (mf - ms) / mf})
+    return out
 
 
 def scene_row(r: Result) -> dict:
@@ -723,7 +768,8 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
           "T/γ the edge tension, ψ the meniscus angle (force direction) against the model's "
           "at the same W, W/W_model the edge radius against the model's.", ""]
     head = ["scene", "δ/ℓ_curv", "F/F_geo", "excess", "pull − model", "buoyancy − model",
-            "res", "sheet, liquid pull (/F)", "T/γ", "ψ, ψ_model (deg)", "W/W_model",
+            "res", "sheet, liquid pull (/F)", "T/γ", "2πWT/2πγR", "ψ, ψ_model (deg)",
+            "W/W_model",
             "U_s/model, U_g/model"]
     brows = []
     for r in rows:
@@ -740,6 +786,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
                           f"{_n(x['ex_pull_sheet'] * x['F_geo'] / x['F'], '{:.2f}')}, "
                           f"{_n(x['ex_pull_liquid'] * x['F_geo'] / x['F'], '{:.2f}')}",
                           _n(x["tension_over_gamma"], "{:.3f}"),
+                          _n(x["edge_pull_over_model"], "{:.3f}"),
                           f"{_n(x['angle_deg'], '{:.1f}')}, {_n(x['model_angle_deg'], '{:.1f}')}",
                           _n(x["edge_radius"] / x["model_edge_radius"]
                              if x["edge_radius"] and x["model_edge_radius"] else None,
@@ -767,6 +814,20 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
             trow.append([r["scene"], _n(x["x"], "{:.2f}")] +
                         [_n(x.get(f"edge_{t}"), "{:+.3f}") for t in terms])
     L.append(_md_table(["scene", "δ/ℓ_curv"] + terms, trow))
+    L += ["", "Across circles inside the film (the analysed frames' F(r) curves, deepest "
+          "frame and the one nearest 1.4 ℓ_curv): the vertical force the sheet's in-plane term "
+          "(stretch or tension_field) and bending carry across r, and the buoyancy inside r, "
+          "against the model's tension-field sheet 2πγR sin ψ_model(r) and its buoyancy "
+          "F_geo − 2πγR sin ψ_model(r); in units of F_geo.", ""]
+    crow = []
+    for res_ in results:
+        for c in curve_rows(res_):
+            crow.append([res_.sc.name, _n(c["x"], "{:.2f}"), _n(c["r_over_R"], "{:.2f}"),
+                         _n(c["in_plane"], "{:.3f}"), _n(c["bending"], "{:+.3f}"),
+                         _n(c["liquid"], "{:.3f}"), _n(c["model_sheet"], "{:.3f}"),
+                         _n(c["gravity"], "{:.3f}"), _n(c["model_gravity"], "{:.3f}")])
+    L.append(_md_table(["scene", "δ/ℓ_curv", "r/R", "in-plane", "bending", "liquid",
+                        "model sheet", "buoyancy", "model buoyancy"], crow))
     for p in figs:
         if p.name == "regime4_excess.png":
             L += ["", f"![excess split]({p.name})"]
