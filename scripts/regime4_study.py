@@ -112,7 +112,7 @@ SCENES = [
     Scene(8, 3, 2 / 3, "tf_area", 1), Scene(8, 3, 2 / 3, "lat_spr", 1),
     Scene(8, 6, 1.0, "lat_spr", 2), Scene(8, 6, 1 / 3, "lat_spr", 2),
     Scene(8, 3, 1.0, "tf_spr", 3), Scene(8, 3, 1.0, "lat_area", 3),
-    Scene(8, 6, 1.0, "tf_area", 4), Scene(8, 6, 2 / 3, "lat_spr", 4),
+    Scene(8, 6, 1.0, "tf_area", 3), Scene(8, 6, 2 / 3, "lat_spr", 4),
     Scene(8, 4, 1.0, "lat_spr", 2), Scene(8, 12, 1.0, "lat_spr", 5),
     # added once the first runs showed the new terms relax in ~10^3-10^4 iterations per depth:
     # the new models' own a -> 0 and probe series, and R/l_c = 16
@@ -378,7 +378,8 @@ class Result:
     x: np.ndarray          # depth / l_curv
     depth: np.ndarray      # m
     F: np.ndarray          # N
-    Fgeo: np.ndarray       # N (NaN outside the model's range)
+    Fgeo: np.ndarray       # N (NaN outside the model's range): the paper's functional
+    Fexact: np.ndarray     # N: the geometric model with the exact exposed area (2 pi gamma W)
     Wgeo: np.ndarray       # model edge radius (m)
     n_iter: np.ndarray
     W: np.ndarray
@@ -413,15 +414,18 @@ def collect(log=print) -> list:
         cols = {k: np.asarray(v)[load] for k, v in cols.items()}
         depth = np.asarray(cols["depth"], float)
         Fg, Wg = np.full(len(depth), np.nan), np.full(len(depth), np.nan)
+        Fx = np.full(len(depth), np.nan)
         for i, d in enumerate(depth):
             try:
                 gm = theory.geometric_model(d, s)
                 Fg[i], Wg[i] = float(gm.force[0]), float(gm.edge_radius[0])
+                # the exact exposed area pi gamma (R^2 - W^2): the edge pulls with 2 pi gamma W
+                Fx[i] = float(theory.geometric_model(d, s, exact_area=True).force[0])
             except (RuntimeError, ValueError):
                 pass
         meta = json.loads(_meta_path(rd).read_text()) if _meta_path(rd).exists() else {}
         out.append(Result(sc, src, trunc, s, cfg, depth / s.curvature_length, depth,
-                          np.asarray(cols["force"], float), Fg, Wg,
+                          np.asarray(cols["force"], float), Fg, Fx, Wg,
                           np.asarray(cols["n_iter"], float),
                           np.asarray(cols["edge_radius"], float),
                           json.loads((src / "analysis" / "summary.json").read_text()), meta))
@@ -533,6 +537,14 @@ def scene_row(r: Result) -> dict:
            "ratio_beyond_from": xlo}
     for x0 in (0.3, 0.8, 1.0, 1.37, 2.0, 2.5):
         row[f"ratio_{x0:g}"] = ratio_at(r.x, ratio, x0)
+        row[f"ratio_exact_{x0:g}"] = ratio_at(r.x, r.F / r.Fexact, x0)
+    rx = r.F / r.Fexact
+    selx = (r.x >= xlo * 0.999) & np.isfinite(rx)
+    row["max_ratio_exact_beyond_d3"] = float(rx[selx].max()) if selx.any() else None
+    row["min_ratio_beyond_d3"] = float(ratio[sel].min()) if sel.any() else None
+    # F decreasing with depth: the largest relative drop between recorded depths
+    dF = np.diff(r.F) / r.F[:-1]
+    row["largest_drop"] = float(-dF.min()) if len(dF) and dF.min() < 0 else 0.0
     row["exp_local_1p16_1p4"] = None
     lf = np.log(r.F)
     for i in range(1, len(r.x)):
@@ -609,6 +621,15 @@ def figures(results, budgets, extra) -> list:
             except (RuntimeError, ValueError):
                 Fm.append(np.nan)
         ax[1].loglog(xs, np.array(Fm) / s.plateau_IV, "k-", lw=2, label="geometric model")
+        Fe = []
+        for x in xs:
+            try:
+                Fe.append(float(theory.geometric_model(x * s.curvature_length, s,
+                                                       exact_area=True).force[0]))
+            except (RuntimeError, ValueError):
+                Fe.append(np.nan)
+        ax[1].loglog(xs, np.array(Fe) / s.plateau_IV, "k:", lw=2,
+                     label="geometric model, exact area")
         ax[1].legend(fontsize=8)
     ax[0].axhline(1.0, color="k", lw=1)
     ax[0].axhline(1.15, color="gray", lw=1, ls=":")
@@ -687,12 +708,16 @@ def report(log=print) -> None:
     # a -> 0 of the paper's model at fixed physical probe l_c, at delta_*** (1.37 l_curv)
     # and at 2.5 l_curv
     extra = {"extrapolation": {}}
-    pm = sorted([r for r in rows if r["model"] == "lat_spr" and abs(r["probe_lc"] - 1) < 1e-6
-                 and not r["truncated"]], key=lambda r: -r["lc_a"])
-    for x0 in (1.37, 2.5):
-        h = [1.0 / r["lc_a"] for r in pm if r[f"ratio_{x0:g}"] is not None]
-        y = [r[f"ratio_{x0:g}"] for r in pm if r[f"ratio_{x0:g}"] is not None]
-        extra["extrapolation"][f"paper model, probe l_c, {x0:g} l_curv"] = extrapolate(h, y)
+    # (a truncated run counts at the depths it reached)
+    for model in ("lat_spr", "tf_area"):
+        pm = sorted([r for r in rows if r["model"] == model and abs(r["probe_lc"] - 1) < 1e-6
+                     and r["R_lc"] == 8], key=lambda r: -r["lc_a"])
+        for x0 in (0.8, 1.0, 1.37, 2.5):
+            h = [1.0 / r["lc_a"] for r in pm if r[f"ratio_{x0:g}"] is not None]
+            y = [r[f"ratio_{x0:g}"] for r in pm if r[f"ratio_{x0:g}"] is not None]
+            if h:
+                extra["extrapolation"][f"{model}, probe l_c, {x0:g} l_curv"] = \
+                    extrapolate(h, y)
     (DOCS / "regime4_extrapolation.json").write_text(json.dumps(extra, indent=1))
     figs = figures(results, budgets, extra)
     write_doc(results, rows, budgets, extra, figs)
@@ -734,6 +759,14 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
     L.append(_md_table(head, [[r["scene"]] + [_n(r[f"ratio_{x:g}"], "{:.3f}")
                                               for x in (0.3, 0.8, 1.0, 1.37, 2.0, 2.5)]
                               + [_n(r["exp_local_1p16_1p4"], "{:.2f}")] for r in rows]))
+    L += ["", "Against the geometric model with the exact exposed area π γ (R² − W²) "
+          "(`geometric_model(exact_area=True)`: the edge pulls with 2πγW, so the force "
+          "falls as the film retracts; the paper's functional keeps 2πγR):", ""]
+    L.append(_md_table(["scene", "0.3", "0.8", "1.0", "1.37", "2.0", "2.5",
+                        "largest drop of F between depths"],
+                       [[r["scene"]] + [_n(r[f"ratio_exact_{x:g}"], "{:.3f}")
+                                        for x in (0.3, 0.8, 1.0, 1.37, 2.0, 2.5)]
+                        + [_n(r["largest_drop"], "{:.1%}")] for r in rows]))
     for p in figs:
         if p.name == "regime4_force.png":
             L += ["", f"![F/F_geo and F/2πγR]({p.name})"]
@@ -742,7 +775,8 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
           "4.58 (γR)^{2/3}(ρg)^{1/3}, δ_*** the crossing of the III and IV fits against "
           "1.37 ℓ_curv; max F/F_geo from δ_*** (fitted, else 1.37 ℓ_curv) to the deepest depth.",
           ""]
-    head = ["scene", "C_III/pred", "δ_***/ℓ_curv (ratio to 1.37)", "max F/F_geo beyond δ_***",
+    head = ["scene", "C_III/pred", "δ_***/ℓ_curv (ratio to 1.37)",
+            "F/F_geo beyond δ_*** (min–max)", "max F/F_geo,exact",
             "≤ 1.15?", "δ_*** within 20 %?", "C_III within 5 %?", "regime IV fit"]
     trows = []
     for r in rows:
@@ -750,7 +784,9 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
             and r["x_max"] >= 2.45
         trows.append([r["scene"], _n(r["C_III_ratio"], "{:.3f}"),
                       f"{_n(r['d3_over_lcurv'], '{:.2f}')} ({_n(r['d3_ratio'], '{:.2f}')})",
-                      _n(r["max_ratio_beyond_d3"], "{:.3f}"),
+                      f"{_n(r['min_ratio_beyond_d3'], '{:.3f}')}–"
+                      f"{_n(r['max_ratio_beyond_d3'], '{:.3f}')}",
+                      _n(r["max_ratio_exact_beyond_d3"], "{:.3f}"),
                       ("yes" if ok1 else "no") + ("" if r["x_max"] >= 2.45 else
                                                   f" (data end at {r['x_max']:.2f} ℓ_curv)"),
                       _n(r["d3_ratio"] is not None and abs(r["d3_ratio"] - 1) <= 0.2),
