@@ -219,7 +219,11 @@ def _run_one(sc: Scene, budget_s: float, log) -> dict:
     meta.setdefault("attempts", []).append({"started": time.strftime("%H:%M:%S", time.gmtime()),
                                             "load_before": _load(), "resume": resume})
     log(f"{sc.name}: {'resuming' if resume else 'starting'} ({time.strftime('%H:%M:%S')} UTC)")
-    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True)
+    # a background shell starts its jobs with SIGINT ignored, and Python then installs no
+    # KeyboardInterrupt handler: restore the default so that the budget's SIGINT stops the run
+    # cleanly (run.py closes its files and keeps the checkpoint)
+    proc = subprocess.Popen(cmd, cwd=ROOT, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     interrupted = False
     while proc.poll() is None:
         if time.time() - t0 > budget_s:
@@ -248,6 +252,26 @@ def _run_one(sc: Scene, budget_s: float, log) -> dict:
     return meta
 
 
+def _copy_h5(src: Path, dst: Path) -> None:
+    """Copy an HDF5 file whose writer was killed: its consistency flag is still set, so only
+    a SWMR read opens it; the copy is a clean file."""
+    import h5py
+
+    try:
+        shutil.copyfile(src, dst)
+        with h5py.File(dst, "r"):
+            return
+    except OSError:
+        pass
+    tmp = dst.with_suffix(".copy")
+    with h5py.File(src, "r", swmr=True) as a, h5py.File(tmp, "w") as b:
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        for k in a:
+            a.copy(k, b)
+    os.replace(tmp, dst)
+
+
 def salvage(rd: Path, log) -> None:
     """Analyse the recorded depths of an unfinished run: copies of its ``*.partial`` results
     under their final names in ``rd/truncated/`` (the run itself stays resumable)."""
@@ -260,7 +284,7 @@ def salvage(rd: Path, log) -> None:
         return
     tr.mkdir(exist_ok=True)
     shutil.copyfile(fp, tr / "force.csv")
-    shutil.copyfile(tp, tr / "trajectory.h5")
+    _copy_h5(tp, tr / "trajectory.h5")
     for extra in ("run.log",):
         if (rd / extra).exists():
             shutil.copyfile(rd / extra, tr / extra)
