@@ -352,7 +352,7 @@ def extrapolate(h, y, forms=("linear", "quadratic", "power")) -> dict:
                                  "y0_err": err, "dof": dof}
         elif form == "power" and len(h) >= 3:
             best = None
-            for p in np.linspace(0.25, 4.0, 376):
+            for p in np.linspace(0.5, 3.0, 251):
                 A = np.stack([np.ones_like(h), h ** p], axis=1)
                 coef, *_ = np.linalg.lstsq(A, y, rcond=None)
                 r = y - A @ coef
@@ -478,6 +478,13 @@ def budget_rows(r: Result) -> list:
                # geometric model's 2 pi gamma R (the paper's functional: the plateau force)
                "edge_pull_over_model": None if e.get("pull_outward") is None else
                e["pull_outward"] / r.s.plateau_IV,
+               # F/F_geo = (2 pi W T / 2 pi gamma R) x transmission, transmission = (F / 2 pi W
+               # T) / (F_geo / 2 pi gamma R): how much vertical force the sheet makes of the
+               # edge pull, against the model's sin(alpha). Exact by construction.
+               "transmission": None if not e.get("pull_outward") else
+               (fr["force"] / e["pull_outward"]) / (Fg / r.s.plateau_IV),
+               "F_over_2pi_gamma_W": None if not e.get("radius") else
+               fr["force"] / (2 * np.pi * r.s.surface_tension * e["radius"]),
                "angle_deg": e.get("meniscus_angle_force_deg"),
                "model_angle_deg": e.get("model_angle_deg"),
                "u_surface_over_model": (fr.get("energies") or {}).get("u_surface_over_model"),
@@ -489,7 +496,7 @@ def budget_rows(r: Result) -> list:
                               ins["gravity"] or 0.0, ins["residual"] or 0.0, mv * F)
             row.update({f"ex_{k}": v / Fg for k, v in sp.items()})
             for t, v in (ins.get("by_term") or {}).items():
-                row[f"edge_{t}"] = v   # fraction of F carried across the edge by term t
+                row[f"term_{t}"] = v   # fraction of F carried across the edge by term t
         rows.append(row)
     return rows
 
@@ -742,6 +749,26 @@ def report(log=print) -> None:
             if h:
                 extra["extrapolation"][f"{model}, probe l_c, {x0:g} l_curv"] = \
                     extrapolate(h, y)
+    # ... and of the two factors of F/F_geo (edge pull, transmission) at the frames nearest
+    # 1.47 and 2.5 l_curv
+    for model in ("lat_spr", "tf_area"):
+        pm = [r for r in rows if r["model"] == model and abs(r["probe_lc"] - 1) < 1e-6
+              and r["R_lc"] == 8]
+        for x0 in (1.47, 2.5):
+            for key, lab in (("edge_pull_over_model", "edge pull 2πWT/2πγR"),
+                             ("transmission", "transmission")):
+                h, y = [], []
+                for r in pm:
+                    b = [q for q in budgets[r["scene"]] if q.get(key) is not None]
+                    if not b:
+                        continue
+                    q = min(b, key=lambda q: abs(math.log(q["x"] / x0)))
+                    if abs(math.log(q["x"] / x0)) < 0.03:
+                        h.append(1.0 / r["lc_a"])
+                        y.append(q[key])
+                if h:
+                    extra["extrapolation"][f"{model}, probe l_c, {lab} at {x0:g} l_curv"] = \
+                        extrapolate(h, y)
     (DOCS / "regime4_extrapolation.json").write_text(json.dumps(extra, indent=1))
     figs = figures(results, budgets, extra)
     write_doc(results, rows, budgets, extra, figs)
@@ -823,12 +850,16 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
           "(surface pull across the circle, buoyancy of the liquid inside it, residual). The "
           "geometric model's is F_geo = P_model + G_model with P_model = 2πγR sin ψ_model(W) "
           "(`model_vertical_at_edge_over_force`). So F − F_geo = (P − P_model) + (G − G_model) "
-          "+ res exactly. Columns are in units of F_geo; 'sheet'/'liquid' are the vertical "
+          "+ res exactly. A second exact split: F/F_geo = (2πWT/2πγR) × transmission, where "
+          "2πWT is the liquid's horizontal pull on the film's edge (T the edge tension; the "
+          "model's is 2πγR) and transmission = (F/2πWT)/(F_geo/2πγR) how much vertical force "
+          "the sheet makes of that pull against the model's sin α. Columns are in units of F_geo; 'sheet'/'liquid' are the vertical "
           "pulls across the circle by the sheet's and the liquid's terms (fractions of F), "
           "T/γ the edge tension, ψ the meniscus angle (force direction) against the model's "
           "at the same W, W/W_model the edge radius against the model's.", ""]
     head = ["scene", "δ/ℓ_curv", "F/F_geo", "excess", "pull − model", "buoyancy − model",
-            "res", "sheet, liquid pull (/F)", "T/γ", "2πWT/2πγR", "ψ, ψ_model (deg)",
+            "res", "sheet, liquid pull (/F)", "T/γ", "edge pull 2πWT/2πγR", "transmission",
+            "F/2πγW", "ψ, ψ_model (deg)",
             "W/W_model",
             "U_s/model, U_g/model"]
     brows = []
@@ -847,6 +878,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
                           f"{_n(x['ex_pull_liquid'] * x['F_geo'] / x['F'], '{:.2f}')}",
                           _n(x["tension_over_gamma"], "{:.3f}"),
                           _n(x["edge_pull_over_model"], "{:.3f}"),
+                          _n(x["transmission"], "{:.3f}"), _n(x["F_over_2pi_gamma_W"], "{:.3f}"),
                           f"{_n(x['angle_deg'], '{:.1f}')}, {_n(x['model_angle_deg'], '{:.1f}')}",
                           _n(x["edge_radius"] / x["model_edge_radius"]
                              if x["edge_radius"] and x["model_edge_radius"] else None,
@@ -860,8 +892,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
     terms = []
     for v in budgets.values():
         for x in v:
-            terms += [k[5:] for k in x if k.startswith("edge_") and k != "edge_radius"
-                      and k[5:] not in terms]
+            terms += [k[5:] for k in x if k.startswith("term_") and k[5:] not in terms]
     trow = []
     for r in rows:
         b = [x for x in budgets.get(r["scene"], []) if "ex_excess" in x]
@@ -872,7 +903,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
             if abs(math.log(x["x"] / x0)) > 0.15:
                 continue
             trow.append([r["scene"], _n(x["x"], "{:.2f}")] +
-                        [_n(x.get(f"edge_{t}"), "{:+.3f}") for t in terms])
+                        [_n(x.get(f"term_{t}"), "{:+.3f}") for t in terms])
     L.append(_md_table(["scene", "δ/ℓ_curv"] + terms, trow))
     L += ["", "Across circles inside the film (the analysed frames' F(r) curves, deepest "
           "frame and the one nearest 1.4 ℓ_curv): the vertical force the sheet's in-plane term "
@@ -904,7 +935,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
                          for f, d in v["fits"].items())
         erows.append([k, pts or "–", fits or "–", _n(v.get("y0"), "{:.3f}"),
                       _n(v.get("fit_err"), "{:.3f}"), _n(v.get("form_spread"), "{:.3f}")])
-    L.append(_md_table(["quantity", "ℓc/a: F/F_geo", "a → 0 by form", "a → 0 (linear)",
+    L.append(_md_table(["quantity", "ℓc/a: value", "a → 0 by form", "a → 0 (linear)",
                         "fit ±", "form ±"], erows))
     for p in figs:
         if p.name == "regime4_extrapolation.png":
