@@ -591,7 +591,93 @@ def scene_row(r: Result) -> dict:
 
 #: The discussion of docs/REGIME_IV.md (written from the tables below; kept here so that
 #: ``--report`` regenerates the whole document).
-NARRATIVE = """(to be written from the results)"""
+NARRATIVE = """
+**What was run.** Everything above is R/ℓc = 8 (R/ℓc = 16 was not reached in the time). On
+the 2-core machine shared with three other helpers (load 8–11) a run got a third to half a core.
+The paper's model costs 1.5–12 × 10³ FIRE iterations per depth (median), up to 1.2 × 10⁵ at the
+deepest ℓc/a = 6 depths. Those are 75 s – 4 min per run at ℓc/a = 3–4 and 23 min at ℓc/a = 6.
+The tension-field + area runs relax like the paper's model down to 1 ℓ_curv (1–3 × 10³ per
+depth). From 1.2 ℓ_curv on they crawl: 2.6 × 10⁴, 6.6 × 10⁴ (at the 60,000 cap: |F − ρgV|/F =
+5e-4 instead of 1e-4), then 1.2–1.4 × 10⁵ per depth, about 19–22 min per run at ℓc/a = 3. At
+ℓc/a = 6 (20,064 particles, 17.9 ms per force evaluation on the loaded machine) a deep depth
+would take about 30 min, and the lca6 tension-field + area run was stopped at 0.72 ℓ_curv. The
+lattice + area run needs 1.7 × 10⁴ per depth (median) and hit the cap at 5 depths. This is the
+case for the Newton solver (branch `newton`; not merged here: it was not ready when the runs
+started, and there was no time to validate it on these terms). ℓc/a = 12 (80,256 particles) took 8.5 min for its first depth and 5–17 min for each
+later one. The whole curve would be ≳ 3 h on this machine, so it was stopped; the depths it
+reached are in the tables (truncated). The budget closes (max |res|/F ≤ 2 %) on every analysed
+frame of every run at relax_ftol = 1e-3 γa.
+
+**The paper's model: where the excess comes from.** At every circle inside the film, bending
+carries < 0.2 % of F, and the liquid's terms carry < 6 % across any circle. The excess is all in
+the sheet's in-plane (stretch) force and in the buoyancy. At r = R/4 the sheet carries 1.6× (at
+1.2 ℓ_curv) to 2.6× (at 2.5 ℓ_curv) the model's tension-field force 2πγR sin ψ(r), and the
+liquid displaced inside R/2 is 1.4–2.1× the model's. The film is pulled into a deeper, wider
+shape (U_gravity 2.2–4.2× the model's). What pulls it is read off the edge: the factorisation
+F/F_geo = (2πWT/2πγR) × transmission is exact.
+
+- **Edge pull (the liquid springs).** The edge tension is T/γ = 1.14, 1.43 and 2.38 at 0.86,
+  1.47 and 2.5 ℓ_curv. The zero-rest-length springs are stretched as the film retracts (ΔR/R =
+  0.3 at 2.5 ℓ_curv). The horizontal pull 2πWT is then 1.08, 1.25 and 1.64–1.69 × 2πγR. It is
+  the same at ℓc/a = 3, 4 and 6 and at both probe radii: it does not go away as a → 0 (linear
+  extrapolation 1.27 ± 0.01 (fit) ± 0.02 (form) at 1.47 ℓ_curv, 1.73 ± 0.02 ± 0.05 at 2.5).
+  Swapping the sheet alone (tension-field + springs) leaves it unchanged (1.26, 1.65).
+- **Transmission (the lattice sheet).** The vertical force the sheet makes of that pull,
+  against the model's sin α, is 1.29 (1.47 ℓ_curv) and 1.41 (2.5) at ℓc/a = 3. It falls with a
+  (1.27/1.33 at 4, 1.22/1.22 at 6) and with the probe (1.22/1.30 at 0.67 ℓc). It extrapolates
+  to 1.15 ± 0.02 ± 0.08 at 1.47 ℓ_curv and 1.03 ± 0.03 ± 0.21 at 2.5. So the lattice sheet's
+  excess is a discretisation effect. The tension-field sheet has 1.16/1.13 at ℓc/a = 3.
+- **Shares.** In ln(F/F_geo) at ℓc/a = 3 and probe ℓc, the edge pull is 46 % of the excess at
+  1.47 ℓ_curv and 59 % at 2.5; the lattice's transmission is the rest. As a → 0 the
+  transmission part vanishes (within the form uncertainty) and the springs' part stays. The
+  paper's model at a → 0 then extrapolates to F/F_geo ≈ 1.4 at δ_*** (must-show 5) and ≈ 1.8 at
+  2.5 ℓ_curv, with no plateau. The springs' stretched edge is what keeps the force growing.
+
+**The single swaps.** The area liquid alone (lattice + area) keeps T/γ = 1.01–1.11. Its force
+has a plateau: F/F_geo 1.31, 1.30, 1.27 at 1.37, 2.0 and 2.5 ℓ_curv (local exponent 0.71 at
+1.4 ℓ_curv and falling), and it reached 2.5 ℓ_curv without sliding off.
+Regime IV is found, with δ_*** = 1.50 ℓ_curv (1.09 × 1.37) and C_III/pred = 1.09. The plateau
+sits about 30 % above the model because the lattice's transmission grows (1.27 → 1.91). The
+tension-field sheet alone lowers F/F_geo by 10–20 %, but the springs' edge pull keeps it growing
+(1.87 at 2.5 ℓ_curv).
+
+**Both (must-show 4).** Tension-field sheet + area liquid at ℓc/a = 3, probe ℓc:
+
+- C_III/pred = 1.017: yes, within 5 %.
+- δ_*** (crossing of the III and IV fits) = 1.10 ℓ_curv = 0.80 ± 0.05 × 1.37 ℓ_curv: just at
+  the 20 % limit.
+- F/F_geo from δ_*** on: 1.117 (1.23 ℓ_curv), 1.053 (1.47), then 0.90 (1.75) and 0.62 (2.09).
+
+So F ≤ 1.15 F_geo holds wherever there are data, but the force does not plateau. It peaks near
+1.2 ℓ_curv and then falls 27 % between two recorded depths. Neither run reached 2.5 ℓ_curv: both
+probes stopped at 2.42 ℓ_curv with "a particle moved 14 (17) a in 50 steps", and the film slid
+off the probe. The 0.67 ℓc probe peaks lower and earlier: 1.05 at 1.0 ℓ_curv, 0.94 at 1.37.
+
+The budget says why. From 1.47 ℓ_curv on, the contact radius is the probe radius (2.68–2.71 mm
+against 2.709 mm): the sheet is vertical at the sphere's equator and hangs from it. The force is then the edge pull, F ≈
+2πγW (F/2πγW = 0.96 at 2.09 ℓ_curv). This is the exact-area form of regime IV: the area liquid
+pulls with γ per length of the actual edge W, not R. But W retracts faster than the model's
+(13.5 mm against 16.2 mm at 2.09 ℓ_curv), because the sheet wraps the probe. So the plateau
+2πγW falls with depth: this finite probe cannot hold the film. The geometric model is for a
+point-like probe; the paper's was 0.04 ℓc, and ours is ℓc = 0.5 ℓ_curv. Must-show 4 is
+therefore **not met** as stated: no plateau, and no data at 2.5 ℓ_curv. What blocks it is not
+an excess force but probe wrapping and slide-off. On 1.2–1.5 ℓ_curv, where the models are
+comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
+than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
+
+**What is left / next step.**
+
+1. Smaller probes at finer lattices, so that the probe is ≪ ℓ_curv: the 2a floor needs ℓc/a ≥ 6
+   for 0.33 ℓc. The tension-field + area runs at ℓc/a ≥ 6 need the Newton solver (FIRE: ~10⁵
+   iterations per deep depth, ~30 min each here).
+2. Run R/ℓc = 16, where the probe is relatively smaller (ℓ_curv = 2.5 ℓc).
+3. Compare against `geometric_model(exact_area=True)` as well. With the true-area liquid that
+   is the consistent model, and its plateau falls as the edge retracts.
+4. For the paper's claim: the a → 0 extrapolation of the paper's own model does not approach
+   F_geo at δ_*** (≈ 1.4). The part that survives is the springs' edge tension, a property of
+   zero-rest-length springs that a finer lattice does not remove. The paper's plateau is
+   therefore not reproduced by its own model at any resolution we can extrapolate from.
+"""
 
 
 def _n(v, fmt="{:.3g}"):
