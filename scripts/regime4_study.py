@@ -656,8 +656,9 @@ off the probe. The 0.67 ℓc probe peaks lower and earlier: 1.05 at 1.0 ℓ_curv
 The budget says why. From 1.47 ℓ_curv on, the contact radius is the probe radius (2.68–2.71 mm
 against 2.709 mm): the sheet is vertical at the sphere's equator and hangs from it. The force is then the edge pull, F ≈
 2πγW (F/2πγW = 0.96 at 2.09 ℓ_curv). This is the exact-area form of regime IV: the area liquid
-pulls with γ per length of the actual edge W, not R. But W retracts faster than the model's
-(13.5 mm against 16.2 mm at 2.09 ℓ_curv), because the sheet wraps the probe. So the plateau
+pulls with γ per length of the actual edge W, not R. But W retracts faster than either model's
+(13.5 mm at 2.09 ℓ_curv, against 16.2 mm in the paper's functional and 15.7 mm with the exact
+area), because the sheet wraps the probe. So the plateau
 2πγW falls with depth: this finite probe cannot hold the film. The geometric model is for a
 point-like probe; the paper's was 0.04 ℓc, and ours is ℓc = 0.5 ℓ_curv. Must-show 4 is
 therefore **not met** as stated: no plateau, and no data at 2.5 ℓ_curv. What blocks it is not
@@ -672,7 +673,10 @@ than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
    iterations per deep depth, ~30 min each here).
 2. Run R/ℓc = 16, where the probe is relatively smaller (ℓ_curv = 2.5 ℓc).
 3. Compare against `geometric_model(exact_area=True)` as well. With the true-area liquid that
-   is the consistent model, and its plateau falls as the edge retracts.
+   is the consistent model. It has no plateau either: its force peaks at 0.75 × 2πγR near
+   1.75 ℓ_curv and falls to 0.71 (2.09) and 0.61 (2.5) as W retracts. The paper's plateau
+   2πγR comes from its approximation U_surface ≈ 2πγR(R − W). Against it, the tension-field +
+   area force is 1.16–1.20 × F_exact at 1.0–1.37 ℓ_curv and 0.91 at 2.0 (the table above).
 4. For the paper's claim: the a → 0 extrapolation of the paper's own model does not approach
    F_geo at δ_*** (≈ 1.4). The part that survives is the springs' edge tension, a property of
    zero-rest-length springs that a finer lattice does not remove. The paper's plateau is
@@ -752,6 +756,10 @@ def figures(results, budgets, extra) -> list:
     ax[0].axhline(1.15, color="gray", lw=1, ls=":")
     ax[0].axvline(D3_OVER_LCURV, color="gray", lw=1, ls=":")
     ax[0].set_xscale("log")
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
+    for a_ in ax:
+        a_.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+        a_.xaxis.set_minor_formatter(NullFormatter())
     ax[0].set_xlabel("δ / ℓ_curv")
     ax[0].set_ylabel("F / F_geo")
     ax[0].legend(fontsize=6)
