@@ -649,8 +649,10 @@ area), because the sheet wraps the probe. So the plateau
 2πγW falls with depth: this finite probe cannot hold the film. The geometric model is for a
 point-like probe; the paper's was 0.04 ℓc, and ours is ℓc = 0.5 ℓ_curv. Must-show 4 is
 therefore **not met** as stated: no plateau, and no data at 2.5 ℓ_curv. What blocks it is not
-an excess force but probe wrapping and slide-off. On 1.2–1.5 ℓ_curv, where the models are
-comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
+an excess force but probe wrapping and slide-off. The area liquid's edge tension, 1.01–1.03 γ
+up to 1.47 ℓ_curv, rises to 1.06 γ (1.75) and 1.17 γ (2.09) once ΔR/R > 0.25. That is beyond
+the range (ΔR/R ≤ 0.3 of a flat retracted hole) where must-show 2 checks it, and worth a look by
+the terms' owner. On 1.2–1.5 ℓ_curv, where the models are comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
 than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
 
 **What is left / next step.**
@@ -710,6 +712,8 @@ def figures(results, budgets, extra) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from matplotlib.ticker import FormatStrFormatter, NullFormatter
+
     made = []
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
     for r in results:
@@ -743,7 +747,6 @@ def figures(results, budgets, extra) -> list:
     ax[0].axhline(1.15, color="gray", lw=1, ls=":")
     ax[0].axvline(D3_OVER_LCURV, color="gray", lw=1, ls=":")
     ax[0].set_xscale("log")
-    from matplotlib.ticker import FormatStrFormatter, NullFormatter
     for a_ in ax:
         a_.xaxis.set_major_formatter(FormatStrFormatter("%g"))
         a_.xaxis.set_minor_formatter(NullFormatter())
@@ -769,15 +772,17 @@ def figures(results, budgets, extra) -> list:
             a = axs[k // nc][k % nc]
             b = [x for x in budgets[r.sc.name] if "ex_excess" in x]
             xx = [x["x"] for x in b]
-            for key, lab in (("ex_excess", "F−F_geo"), ("ex_pull", "surface pull at edge"),
-                             ("ex_gravity", "buoyancy inside edge"), ("ex_residual", "residual")):
-                a.plot(xx, [x[key] for x in b], marker="o", ms=3, label=lab)
-            a.axhline(0, color="k", lw=0.8)
+            for key, lab in (("ratio", "F/F_geo"), ("edge_pull_over_model", "edge pull 2πWT/2πγR"),
+                             ("transmission", "transmission"), ("tension_over_gamma", "T/γ")):
+                a.plot(xx, [np.nan if x.get(key) is None else x[key] for x in b], marker="o",
+                       ms=3, label=lab)
+            a.axhline(1, color="k", lw=0.8)
             a.set_xscale("log")
+            a.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+            a.xaxis.set_minor_formatter(NullFormatter())
             a.set_title(f"{r.sc.model} ℓc/a={r.sc.lc_a:g} p={r.sc.probe_lc:.2f}", fontsize=8)
             a.set_xlabel("δ/ℓ_curv", fontsize=8)
             if k == 0:
-                a.set_ylabel("/ F_geo", fontsize=8)
                 a.legend(fontsize=6)
         for k in range(n, nr * nc):
             axs[k // nc][k % nc].axis("off")
@@ -1002,7 +1007,9 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
                         "model sheet", "buoyancy", "model buoyancy"], crow))
     for p in figs:
         if p.name == "regime4_excess.png":
-            L += ["", f"![excess split]({p.name})"]
+            L += ["", "Per scene against depth: F/F_geo, its two factors (edge pull, "
+                  "transmission) and the edge tension T/γ:", "",
+                  f"![F/F_geo, edge pull, transmission]({p.name})"]
     L += ["", "## Must-show 5: the paper's model as a → 0", "",
           "F/F_geo of the paper's model (lattice + springs), probe radius ℓc fixed "
           "physically, against h = a/ℓc; fits y0 + c·h^p (linear p = 1, quadratic p = 2, "
