@@ -579,7 +579,10 @@ def scene_row(r: Result) -> dict:
 #: The discussion of docs/REGIME_IV.md (written from the tables below; kept here so that
 #: ``--report`` regenerates the whole document).
 NARRATIVE = """
-**What was run.** Everything above is R/ℓc = 8 (R/ℓc = 16 was not reached in the time). On
+**What was run.** R/ℓc = 8, with the four model combinations at ℓc/a = 3, the paper's model at
+ℓc/a = 3, 4, 6 (and 12, truncated) and probes ℓc, 0.67 ℓc and 0.33 ℓc, and the new models at
+ℓc/a = 4 and 6 as far as they got. Only one scene at R/ℓc = 16: the paper's model at
+ℓc/a = 3. On
 the 2-core machine shared with three other helpers (load 8–11) a run got a third to half a core.
 The paper's model costs 1.5–12 × 10³ FIRE iterations per depth (median), up to 1.2 × 10⁵ at the
 deepest ℓc/a = 6 depths. Those are 75 s – 4 min per run at ℓc/a = 3–4 and 23 min at ℓc/a = 6.
@@ -609,16 +612,25 @@ F/F_geo = (2πWT/2πγR) × transmission is exact.
   the same at ℓc/a = 3, 4 and 6 and at both probe radii: it does not go away as a → 0 (linear
   extrapolation 1.27 ± 0.01 (fit) ± 0.02 (form) at 1.47 ℓ_curv, 1.73 ± 0.02 ± 0.05 at 2.5).
   Swapping the sheet alone (tension-field + springs) leaves it unchanged (1.26, 1.65).
-- **Transmission (the lattice sheet).** The vertical force the sheet makes of that pull,
-  against the model's sin α, is 1.29 (1.47 ℓ_curv) and 1.41 (2.5) at ℓc/a = 3. It falls with a
-  (1.27/1.33 at 4, 1.22/1.22 at 6) and with the probe (1.22/1.30 at 0.67 ℓc). It extrapolates
-  to 1.15 ± 0.02 ± 0.08 at 1.47 ℓ_curv and 1.03 ± 0.03 ± 0.21 at 2.5. So the lattice sheet's
-  excess is a discretisation effect. The tension-field sheet has 1.16/1.13 at ℓc/a = 3.
+- **Transmission (the lattice sheet and the probe).** The vertical force the sheet makes of
+  that pull, against the model's sin α, is 1.29 (1.47 ℓ_curv) and 1.41 (2.5) at ℓc/a = 3 with
+  probe ℓc. It falls with a (1.27/1.33 at ℓc/a = 4, 1.22/1.22 at 6) and extrapolates to 1.15 ±
+  0.02 ± 0.08 at 1.47 ℓ_curv and 1.03 ± 0.03 ± 0.21 at 2.5. It also falls with the probe
+  radius. At ℓc/a = 6 it is 1.22/1.22, 1.14/1.07 and 1.06/0.98 for probes ℓc, 0.67 ℓc and
+  0.33 ℓc, while the edge pull stays at 1.26/1.66–1.67. With the smallest probe the paper's
+  model is F/F_geo = 1.31 at 1.37 ℓ_curv and 1.63 at 2.5, which is the edge-pull factor (1.26,
+  1.66) times a transmission of ≈ 1. So the lattice sheet's and the wide probe's excess is a
+  discretisation/probe effect that vanishes in the limit. The tension-field sheet has 1.16/1.13
+  at ℓc/a = 3.
 - **Shares.** In ln(F/F_geo) at ℓc/a = 3 and probe ℓc, the edge pull is 46 % of the excess at
-  1.47 ℓ_curv and 59 % at 2.5; the lattice's transmission is the rest. As a → 0 the
-  transmission part vanishes (within the form uncertainty) and the springs' part stays. The
-  paper's model at a → 0 then extrapolates to F/F_geo ≈ 1.4 at δ_*** (must-show 5) and ≈ 1.8 at
-  2.5 ℓ_curv, with no plateau. The springs' stretched edge is what keeps the force growing.
+  1.47 ℓ_curv and 59 % at 2.5; the lattice's transmission is the rest. At ℓc/a = 6 with the
+  0.33 ℓc probe the edge pull is ≈ 100 %. As a → 0 and the probe shrinks, the transmission part
+  vanishes and the springs' part stays. At fixed probe ℓc the paper's model extrapolates (a → 0)
+  to F/F_geo ≈ 1.4 at δ_*** (must-show 5) and ≈ 1.8 at 2.5 ℓ_curv; with a small probe it tends
+  to the edge-pull factor, ≈ 1.26 at 1.47 ℓ_curv and 1.66 at 2.5, with no plateau. The springs'
+  stretched edge is what keeps the force growing. R/ℓc = 16 (ℓc/a = 3, probe ℓc) has the same
+  edge-pull factor (1.23 at 1.47, 1.64 at 2.5; T/γ = 1.33, 2.02) and F/F_geo 1.49 at 1.37 and
+  2.13 at 2.5.
 
 **The single swaps.** The area liquid alone (lattice + area) keeps T/γ = 1.01–1.11. Its force
 has a plateau: F/F_geo 1.31, 1.30, 1.27 at 1.37, 2.0 and 2.5 ℓ_curv (local exponent 0.71 at
