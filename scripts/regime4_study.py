@@ -650,7 +650,11 @@ tension-field sheet alone lowers F/F_geo by 10–20 %, but the springs' edge pul
 So F ≤ 1.15 F_geo holds wherever there are data, but the force does not plateau. It peaks near
 1.2 ℓ_curv and then falls 27 % between two recorded depths. Neither run reached 2.5 ℓ_curv: both
 probes stopped at 2.42 ℓ_curv with "a particle moved 14 (17) a in 50 steps", and the film slid
-off the probe. The 0.67 ℓc probe peaks lower and earlier: 1.05 at 1.0 ℓ_curv, 0.94 at 1.37.
+off the probe. The 0.67 ℓc probe peaks lower and earlier: 1.05 at 1.0 ℓ_curv, 0.94 at 1.37. At ℓc/a = 4
+(probe ℓc; stopped after 2.09 ℓ_curv, 30 min, 5 depths at the iteration cap) the result is the
+same: C_III/pred = 1.019, δ_*** = 1.06 ℓ_curv (0.78 × 1.37: just outside 20 %), F/F_geo = 1.04
+at 1.37 ℓ_curv and 0.60 at 2.09. Refining the lattice lowers the peak slightly (1.117 → 1.066)
+and leaves the fall as it is.
 
 The budget says why. From 1.47 ℓ_curv on, the contact radius is the probe radius (2.68–2.71 mm
 against 2.709 mm): the sheet is vertical at the sphere's equator and hangs from it. The force is then the edge pull, F ≈
