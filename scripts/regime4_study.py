@@ -593,9 +593,10 @@ depth). From 1.2 ℓ_curv on they crawl: 2.6 × 10⁴, 6.6 × 10⁴ (at the 60,0
 would take about 30 min, and the lca6 tension-field + area run was stopped at 0.72 ℓ_curv. The
 lattice + area run needs 1.7 × 10⁴ per depth (median) and hit the cap at 5 depths. This is the
 case for the Newton solver (branch `newton`; not merged here: it was not ready when the runs
-started, and there was no time to validate it on these terms). ℓc/a = 12 (80,256 particles) took 8.5 min for its first depth and 5–17 min for each
-later one. The whole curve would be ≳ 3 h on this machine, so it was stopped; the depths it
-reached are in the tables (truncated). The budget closes (max |res|/F ≤ 2 %) on every analysed
+started, and there was no time to validate it on these terms). ℓc/a = 12 (80,256 particles) took 62 min for 11 depths to 1.47 ℓ_curv (8.5 min for the
+first, 2–10 min for each later one; 4 depths at the iteration cap). On the move to 1.75 ℓ_curv
+it stopped at 1.72 ℓ_curv ("a particle moved 27.9 a in 50 steps"). The whole curve would be
+≈ 1.5–2 h here. Its 11 depths are analysed as a truncated run. The budget closes (max |res|/F ≤ 2 %) on every analysed
 frame of every run at relax_ftol = 1e-3 γa.
 
 **The paper's model: where the excess comes from.** At every circle inside the film, bending
@@ -609,13 +610,14 @@ F/F_geo = (2πWT/2πγR) × transmission is exact.
 - **Edge pull (the liquid springs).** The edge tension is T/γ = 1.14, 1.43 and 2.38 at 0.86,
   1.47 and 2.5 ℓ_curv. The zero-rest-length springs are stretched as the film retracts (ΔR/R =
   0.3 at 2.5 ℓ_curv). The horizontal pull 2πWT is then 1.08, 1.25 and 1.64–1.69 × 2πγR. It is
-  the same at ℓc/a = 3, 4 and 6 and at both probe radii: it does not go away as a → 0 (linear
-  extrapolation 1.27 ± 0.01 (fit) ± 0.02 (form) at 1.47 ℓ_curv, 1.73 ± 0.02 ± 0.05 at 2.5).
+  the same at ℓc/a = 3, 4, 6 and 12 (1.245, 1.245, 1.260, 1.268 at 1.47 ℓ_curv) and at every
+  probe radius: it does not go away as a → 0 (linear extrapolation 1.28 ± 0.005 (fit) ± 0.014
+  (form) at 1.47 ℓ_curv, 1.73 ± 0.02 ± 0.05 at 2.5).
   Swapping the sheet alone (tension-field + springs) leaves it unchanged (1.26, 1.65).
 - **Transmission (the lattice sheet and the probe).** The vertical force the sheet makes of
   that pull, against the model's sin α, is 1.29 (1.47 ℓ_curv) and 1.41 (2.5) at ℓc/a = 3 with
-  probe ℓc. It falls with a (1.27/1.33 at ℓc/a = 4, 1.22/1.22 at 6) and extrapolates to 1.15 ±
-  0.02 ± 0.08 at 1.47 ℓ_curv and 1.03 ± 0.03 ± 0.21 at 2.5. It also falls with the probe
+  probe ℓc. It falls with a (1.27/1.33 at ℓc/a = 4, 1.22/1.22 at 6, 1.17 at 12) and
+  extrapolates to 1.13 ± 0.01 ± 0.07 at 1.47 ℓ_curv and 1.03 ± 0.03 ± 0.21 at 2.5. It also falls with the probe
   radius. At ℓc/a = 6 it is 1.22/1.22, 1.14/1.07 and 1.06/0.98 for probes ℓc, 0.67 ℓc and
   0.33 ℓc, while the edge pull stays at 1.26/1.66–1.67. With the smallest probe the paper's
   model is F/F_geo = 1.31 at 1.37 ℓ_curv and 1.63 at 2.5, which is the edge-pull factor (1.26,
@@ -626,11 +628,18 @@ F/F_geo = (2πWT/2πγR) × transmission is exact.
   1.47 ℓ_curv and 59 % at 2.5; the lattice's transmission is the rest. At ℓc/a = 6 with the
   0.33 ℓc probe the edge pull is ≈ 100 %. As a → 0 and the probe shrinks, the transmission part
   vanishes and the springs' part stays. At fixed probe ℓc the paper's model extrapolates (a → 0)
-  to F/F_geo ≈ 1.4 at δ_*** (must-show 5) and ≈ 1.8 at 2.5 ℓ_curv; with a small probe it tends
+  to F/F_geo ≈ 1.4 at δ_*** and ≈ 1.8 at 2.5 ℓ_curv; with a small probe it tends
   to the edge-pull factor, ≈ 1.26 at 1.47 ℓ_curv and 1.66 at 2.5, with no plateau. The springs'
   stretched edge is what keeps the force growing. R/ℓc = 16 (ℓc/a = 3, probe ℓc) has the same
   edge-pull factor (1.23 at 1.47, 1.64 at 2.5; T/γ = 1.33, 2.02) and F/F_geo 1.49 at 1.37 and
   2.13 at 2.5.
+
+**Must-show 5 (the paper's model, a → 0).** F/F_geo at δ_*** = 1.37 ℓ_curv, probe ℓc:
+1.565, 1.526, 1.490 and 1.445 at ℓc/a = 3, 4, 6 and 12. Linear in a, a → 0 gives **1.41 ± 0.004
+(fit) ± 0.03 (form: quadratic 1.45, free power 1.39 with p = 0.79)**. The paper's model does not
+approach the geometric model at δ_*** as the lattice is refined. At 2.5 ℓ_curv (ℓc/a ≤ 6) the
+extrapolation is 1.79 ± 0.03, and the form is poorly determined (the quadratic gives 1.98). The
+excess that survives is the springs' edge pull above.
 
 **The single swaps.** The area liquid alone (lattice + area) keeps T/γ = 1.01–1.11. Its force
 has a plateau: F/F_geo 1.31, 1.30, 1.27 at 1.37, 2.0 and 2.5 ℓ_curv (local exponent 0.71 at
