@@ -393,6 +393,7 @@ class Result:
     Fexact: np.ndarray     # N: the geometric model with the exact exposed area (2 pi gamma W)
     Wgeo: np.ndarray       # model edge radius (m)
     n_iter: np.ndarray
+    converged: np.ndarray  # 1 where FIRE met both tolerances within relax_max_iter
     W: np.ndarray
     summary: dict
     meta: dict
@@ -438,6 +439,7 @@ def collect(log=print) -> list:
         out.append(Result(sc, src, trunc, s, cfg, depth / s.curvature_length, depth,
                           np.asarray(cols["force"], float), Fg, Fx, Wg,
                           np.asarray(cols["n_iter"], float),
+                          np.asarray(cols["converged"], float),
                           np.asarray(cols["edge_radius"], float),
                           json.loads((src / "analysis" / "summary.json").read_text()), meta))
     return out
@@ -545,7 +547,7 @@ def scene_row(r: Result) -> dict:
            "evals_total": float(n.sum()),
            "budget_closes": fb.get("closes_on_every_frame"),
            "worst_residual": wc.get("max_residual_over_force"),
-           "not_converged": int(np.sum(n >= r.sc.relax_max_iter)),
+           "not_converged": int(np.sum(r.converged == 0)),
            "C_III": c3, "C_III_pred": s.coeff_III_paper,
            "C_III_ratio": c3 / s.coeff_III_paper if c3 else None,
            "d3_over_lcurv": x3, "d3_ratio": x3 / D3_OVER_LCURV if x3 else None,
@@ -590,11 +592,14 @@ The tension-field + area runs relax like the paper's model down to 1 ℓ_curv (1
 depth). From 1.2 ℓ_curv on they crawl: 2.6 × 10⁴, 6.6 × 10⁴ (at the 60,000 cap: |F − ρgV|/F =
 5e-4 instead of 1e-4), then 1.2–1.4 × 10⁵ per depth, about 19–22 min per run at ℓc/a = 3. At
 ℓc/a = 6 (20,064 particles, 17.9 ms per force evaluation on the loaded machine) a deep depth
-would take about 30 min, and the lca6 tension-field + area run was stopped at 0.72 ℓ_curv. The
-lattice + area run needs 1.7 × 10⁴ per depth (median) and hit the cap at 5 depths. This is the
+would take about 30 min, and the ℓc/a = 6 tension-field + area run was stopped at 0.61
+ℓ_curv; its last recorded depth was lost to a kill and a resume. The lattice + area run needs
+1.7 × 10⁴ iterations per depth (median) and up to 1.3 × 10⁵. An evaluation count above 60,000
+with "converged" means several sub-moves of one depth, each under the cap; the table's
+"not converged" column counts the depths where FIRE stopped at the cap. This is the
 case for the Newton solver (branch `newton`; not merged here: it was not ready when the runs
 started, and there was no time to validate it on these terms). ℓc/a = 12 (80,256 particles) took 62 min for 11 depths to 1.47 ℓ_curv (8.5 min for the
-first, 2–10 min for each later one; 4 depths at the iteration cap). On the move to 1.75 ℓ_curv
+first, 2–10 min for each later one; 0.72 ℓ_curv not converged: fmax 0.08 γa at the cap). On the move to 1.75 ℓ_curv
 it stopped at 1.72 ℓ_curv ("a particle moved 27.9 a in 50 steps"). The whole curve would be
 ≈ 1.5–2 h here. Its 11 depths are analysed as a truncated run. The budget closes (max |res|/F ≤ 2 %) on every analysed
 frame of every run at relax_ftol = 1e-3 γa.
@@ -660,7 +665,7 @@ So F ≤ 1.15 F_geo holds wherever there are data, but the force does not platea
 1.2 ℓ_curv and then falls 27 % between two recorded depths. Neither run reached 2.5 ℓ_curv: both
 probes stopped at 2.42 ℓ_curv with "a particle moved 14 (17) a in 50 steps", and the film slid
 off the probe. The 0.67 ℓc probe peaks lower and earlier: 1.05 at 1.0 ℓ_curv, 0.94 at 1.37. At ℓc/a = 4
-(probe ℓc; stopped after 2.09 ℓ_curv, 30 min, 5 depths at the iteration cap) the result is the
+(probe ℓc; stopped after 2.09 ℓ_curv, 30 min, one depth not converged) the result is the
 same: C_III/pred = 1.019, δ_*** = 1.06 ℓ_curv (0.78 × 1.37: just outside 20 %), F/F_geo = 1.04
 at 1.37 ℓ_curv and 0.60 at 2.09. Refining the lattice lowers the peak slightly (1.117 → 1.066)
 and leaves the fall as it is.
@@ -904,7 +909,7 @@ def write_doc(results, rows, budgets, extra, figs) -> None:
          "`area` (κ = 0.01, the default). Probe radius in ℓc (the contact sphere's floor is 2a).",
          ""]
     head = ["scene", "model", "ℓc/a", "probe/ℓc", "N", "depths", "δ_max/ℓ_curv", "wall",
-            "evals/depth (median, max)", "at cap", "budget closes (worst res/F)"]
+            "evals/depth (median, max)", "not converged (at the cap)", "budget closes (worst res/F)"]
     L.append(_md_table(head, [[r["scene"], MODEL_LABEL[r["model"]], _n(r["lc_a"], "{:g}"),
                                _n(r["probe_lc"], "{:.2f}"), r["N"],
                                f"{r['depths_done']}/{r['depths_planned']}"
