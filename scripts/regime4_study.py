@@ -590,15 +590,15 @@ The paper's model costs 1.5–12 × 10³ FIRE iterations per depth (median), up 
 deepest ℓc/a = 6 depths. Those are 75 s – 4 min per run at ℓc/a = 3–4 and 23 min at ℓc/a = 6.
 The tension-field + area runs relax like the paper's model down to 1 ℓ_curv (1–3 × 10³ per
 depth). From 1.2 ℓ_curv on they crawl: 2.6 × 10⁴, 6.6 × 10⁴ (at the 60,000 cap: |F − ρgV|/F =
-5e-4 instead of 1e-4), then 1.2–1.4 × 10⁵ per depth, about 19–22 min per run at ℓc/a = 3. At
+5e-4 instead of 1e-4), then 1.2–1.4 × 10⁵ per depth, about 19–22 min per run at ℓc/a = 3. This is the case for
+the Newton solver (branch `newton`; not merged here: it was not ready when the runs started,
+and there was no time to validate it on these terms). At
 ℓc/a = 6 (20,064 particles, 17.9 ms per force evaluation on the loaded machine) a deep depth
 would take about 30 min, and the ℓc/a = 6 tension-field + area run was stopped at 0.61
 ℓ_curv; its last recorded depth was lost to a kill and a resume. The lattice + area run needs
 1.7 × 10⁴ iterations per depth (median) and up to 1.3 × 10⁵. An evaluation count above 60,000
 with "converged" means several sub-moves of one depth, each under the cap; the table's
-"not converged" column counts the depths where FIRE stopped at the cap. This is the
-case for the Newton solver (branch `newton`; not merged here: it was not ready when the runs
-started, and there was no time to validate it on these terms). ℓc/a = 12 (80,256 particles) took 62 min for 11 depths to 1.47 ℓ_curv (8.5 min for the
+"not converged" column counts the depths where FIRE stopped at the cap. ℓc/a = 12 (80,256 particles) took 62 min for 11 depths to 1.47 ℓ_curv (8.5 min for the
 first, 2–10 min for each later one; 0.72 ℓ_curv not converged: fmax 0.08 γa at the cap). On the move to 1.75 ℓ_curv
 it stopped at 1.72 ℓ_curv ("a particle moved 27.9 a in 50 steps"). The whole curve would be
 ≈ 1.5–2 h here. Its 11 depths are analysed as a truncated run. The budget closes (max |res|/F ≤ 2 %) on every analysed
@@ -680,9 +680,9 @@ area), because the sheet wraps the probe. So the plateau
 point-like probe; the paper's was 0.04 ℓc, and ours is ℓc = 0.5 ℓ_curv. Must-show 4 is
 therefore **not met** as stated: no plateau, and no data at 2.5 ℓ_curv. What blocks it is not
 an excess force but probe wrapping and slide-off. The area liquid's edge tension, 1.01–1.03 γ
-up to 1.47 ℓ_curv, rises to 1.06 γ (1.75) and 1.17 γ (2.09) once ΔR/R > 0.25. That is beyond
-the range (ΔR/R ≤ 0.3 of a flat retracted hole) where must-show 2 checks it, and worth a look by
-the terms' owner. On 1.2–1.5 ℓ_curv, where the models are comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
+up to 1.47 ℓ_curv, rises to 1.06 γ (1.75) and 1.17 γ (2.09) once ΔR/R > 0.25 in the curved, retracting film.
+Must-show 2 checks only a flat retracted hole (up to ΔR/R = 0.3); this is worth a look by the
+terms' owner. On 1.2–1.5 ℓ_curv, where the models are comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
 than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
 
 **What is left / next step.**
@@ -697,9 +697,12 @@ than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
    2πγR comes from its approximation U_surface ≈ 2πγR(R − W). Against it, the tension-field +
    area force is 1.16–1.20 × F_exact at 1.0–1.37 ℓ_curv and 0.91 at 2.0 (the table above).
 4. For the paper's claim: the a → 0 extrapolation of the paper's own model does not approach
-   F_geo at δ_*** (≈ 1.4). The part that survives is the springs' edge tension, a property of
-   zero-rest-length springs that a finer lattice does not remove. The paper's plateau is
-   therefore not reproduced by its own model at any resolution we can extrapolate from.
+   F_geo at δ_*** (≈ 1.4 with probe ℓc; 1.31 at ℓc/a = 6 with 0.33 ℓc). The part that survives
+   is the springs' edge tension, a property of zero-rest-length springs that a finer lattice
+   does not remove (a-independent from ℓc/a = 3 to 12). At R/ℓc = 8, and at 16 on the one
+   coarse scene, the paper's plateau is not reproduced by its own model at the resolutions run
+   here or in their a → 0 extrapolation. The paper's runs were larger (R/ℓc ≈ 16, ~10⁶
+   particles): we did not run its exact setting.
 """
 
 
