@@ -30,7 +30,7 @@ WINDOW = 5
 #: Cycles between two re-checks of the thread count that lost, at the start
 FIRST_INTERVAL = 200
 #: Ceiling of the re-check interval (cycles)
-MAX_INTERVAL = 20000
+MAX_INTERVAL = 200000
 #: Largest share of the cycles spent re-checking a slower thread count: the interval after a
 #: re-check is stretched so that ``WINDOW * slowdown / interval`` stays below it
 PROBE_BUDGET = 0.02
@@ -75,6 +75,9 @@ class ThreadGovernor:
     _samples: list = field(init=False, default_factory=list)
     _state: str = field(init=False, default="explore")
     _since_check: int = field(init=False, default=0)
+    _slow_blocks: int = field(init=False, default=0)
+    _probe_cost: float = field(init=False, default=0.0)
+    _n_probe: int = field(init=False, default=0)
     _last: float | None = field(init=False, default=None)
     _order: list = field(init=False, default_factory=list)
 
@@ -113,12 +116,15 @@ class ThreadGovernor:
     def _account(self, dt: float) -> None:
         if self._state == "explore":
             self._samples.append(dt)
+            self._probe_cost += dt
             ref = self.medians.get(1)
             if len(self._samples) >= WINDOW or (ref is not None and dt > ABANDON * ref):
                 self.medians[self.current] = _median(self._samples)
+                self._n_probe = len(self._samples)
                 self._samples = []
                 pending = [k for k in self._order if k not in self.medians]
                 if pending:
+                    self._probe_cost = 0.0
                     self._set(pending[0])
                 else:
                     self._settle()
@@ -130,19 +136,26 @@ class ThreadGovernor:
             # a block of WINDOW cycles: its median, then the samples start afresh
             recent = _median(self._samples)
             self._samples = []
-            # the chosen count got slower than the other was (a neighbour started, or left
-            # the other core free): look again now rather than at the end of the interval
-            degraded = (recent > ABANDON * self.medians[self.best]
-                        or recent > self.medians.get(self._other(), float("inf")))
-            if degraded or self._since_check >= self.interval:
+            # the chosen count got slower than the other was when last timed (a neighbour
+            # started): look again now rather than at the end of the interval. (Not against
+            # the chosen count's own median: short cycles are too noisy for that, and each
+            # false alarm costs cycles of the other count, maybe hundreds of times slower.)
+            slow = recent > self.medians.get(self._other(), float("inf"))
+            # two slow blocks in a row: one can be a checkpoint or a log write between cycles
+            self._slow_blocks = self._slow_blocks + 1 if slow else 0
+            if self._slow_blocks >= 2 or self._since_check >= self.interval:
+                self._slow_blocks = 0
                 self.medians[self.best] = recent
+                self._probe_cost = 0.0
                 self._state = "check"
                 self._set(self._other())
         else:  # check
             self._samples.append(dt)
+            self._probe_cost += dt
             ref = self.medians[self.best]
             if dt > ABANDON * ref or len(self._samples) >= WINDOW:
                 self.medians[self.current] = _median(self._samples)
+                self._n_probe = len(self._samples)
                 self._samples = []
                 self._settle()
 
@@ -150,19 +163,22 @@ class ThreadGovernor:
         return 1 if self.best == self.max_threads else self.max_threads
 
     def _settle(self) -> None:
-        """Keep the faster count; stretch the re-check interval by how much slower the other
-        was, so that re-checking never costs more than :data:`PROBE_BUDGET` of the cycles."""
+        """Keep the faster count; stretch the re-check interval by what the last re-check
+        cost beyond the winner's own cycles (the real cost, not the other's median: a parked
+        thread makes single cycles vary a hundredfold), so that re-checking never takes more
+        than :data:`PROBE_BUDGET` of the time."""
         a, b = self.max_threads, 1
         winner = a if self.medians[a] <= self.medians[b] else b
-        loser = b if winner == a else a
-        slowdown = self.medians[loser] / max(self.medians[winner], 1e-12)
+        n_probe = self._n_probe
+        extra = max(self._probe_cost - n_probe * self.medians[winner], 0.0)
+        slowdown = extra / max(self.medians[winner], 1e-12)  # in winner cycles
         changed = winner != self.best
         self.best = winner
         if changed:
             self.interval = FIRST_INTERVAL
         else:
             self.interval = min(MAX_INTERVAL, max(2 * self.interval,
-                                                  int(WINDOW * slowdown / PROBE_BUDGET)))
+                                                  int(slowdown / PROBE_BUDGET)))
         self._state = "exploit"
         self._since_check = 0
         self._set(winner)
