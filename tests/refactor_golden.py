@@ -692,7 +692,6 @@ def force_plot_cases(tmp: Path) -> dict:
 # ---------------------------------------------------------------------------------------------
 
 def compute() -> dict:
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     tmp = Path(tempfile.mkdtemp(prefix="mdfilm-golden-"))
     try:
         out = {}
