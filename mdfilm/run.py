@@ -908,6 +908,8 @@ class _Run(_RunSetup):
             L.line(f"removed the {rf.DIAGNOSTIC} of the earlier failure (now resumed)")
         wall = _time.perf_counter() - self.t_start
         last = self.rows[-1] if self.rows else None
+        if sim.system.governor is not None:
+            L.line(f"threads: {sim.system.governor.describe()}")
         L.line(f"done: {len(self.rows)} records, {self.n_frames} frames in {rf.human_seconds(wall)}"
                + (f"; last depth {fmt_m(last['depth'])}, force {last['force'] * 1e3:.4g} mN"
                   if last else ""))

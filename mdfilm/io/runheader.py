@@ -105,8 +105,10 @@ def _time_forces(r, ck) -> float:
     except Exception as e:  # pragma: no cover - "not initialised" on odd builds
         layer = f"unknown ({e})"
     r.threading_layer = layer
+    gov = ("; a thread governor picks 1 or all of them, measured while the run goes "
+           "([run] threads = 0)" if getattr(sim.system, "governor", None) else "")
     L.line(f"  threads: {sim.system.threads} (numba threading layer {layer}, "
-           f"NUMBA_NUM_THREADS = {numba.config.NUMBA_NUM_THREADS}); first evaluation "
+           f"NUMBA_NUM_THREADS = {numba.config.NUMBA_NUM_THREADS}{gov}); first evaluation "
            f"{t_first:.2f} s, then {t_force * 1e3:.3g} ms per force evaluation")
     if ck is not None and ck.threads != sim.system.threads:
         L.warning(f"resuming with {sim.system.threads} threads, the checkpoint ran with "
