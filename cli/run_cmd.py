@@ -56,10 +56,13 @@ traceback in run.log, last good state in checkpoint.h5, failing state in diagnos
 def run(config, out, overwrite, resume, quiet, threads):
     # SIGTERM (a batch scheduler's "stop now") is handled like Ctrl-C: the run writes its
     # last good state to checkpoint.h5 before exiting, so --resume can continue it
+    from mdfilm.run import request_stop
+
     got = []
 
     def _terminate(signum, frame):
         got.append(signum)
+        request_stop(signum)  # in case the exception below is swallowed by a finaliser
         raise KeyboardInterrupt(f"signal {signum}")
 
     try:

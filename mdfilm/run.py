@@ -75,6 +75,21 @@ RESUME_IGNORED_KEYS = ("output.checkpoint_every", "run.threads")
 #: Seconds between the plain progress lines (when stderr is not a terminal).
 PROGRESS_LINE_EVERY = 10.0
 
+#: A stop signal received (its number), or None. A KeyboardInterrupt raised from a signal
+#: handler is lost when it lands inside a finaliser or weakref callback ("Exception ignored
+#: in ..."); the run then looks for this flag at every record and progress offer as well.
+_STOP: list = [None]
+
+
+def request_stop(signum: int) -> None:
+    """Ask the running run to stop as after Ctrl-C (called from a signal handler)."""
+    _STOP[0] = signum
+
+
+def _check_stop() -> None:
+    if _STOP[0] is not None:
+        raise KeyboardInterrupt(f"signal {_STOP[0]}")
+
 
 class RunSetupError(ValueError):
     """Bad arguments to a run (found before anything is written); ``str()`` is one line.
@@ -385,6 +400,7 @@ def run(config_or_path, out=None, overwrite: bool = False, resume: bool = False,
     -------
     RunResult
     """
+    _STOP[0] = None  # a stop asked of an earlier run in this process is not this one's
     return _Run(config_or_path, out, overwrite, resume, quiet, progress, log, threads).execute()
 
 
@@ -762,6 +778,7 @@ class _Run(_RunSetup):
 
     def _on_progress(self, sim, mid: Callable[[], dict]) -> None:
         """Every ~100 iterations/steps inside a depth: a checkpoint when it is due."""
+        _check_stop()
         if _time.perf_counter() - self.last_ck < self.cfg.output.checkpoint_every:
             return
         state = sim.state()
@@ -769,6 +786,7 @@ class _Run(_RunSetup):
         self._checkpoint(state, len(sim.records), self.n_frames)
 
     def _on_record(self, sim, rec) -> None:
+        _check_stop()
         units = self.scene.units
         k = len(sim.records) - 1
         row = rf.record_row(rec, units, self.scene.active)

@@ -359,3 +359,21 @@ def test_readme_documents_exit_codes_and_outputs():
     for name in ("trajectory.h5", "force.csv", "run.log", "checkpoint.h5", "diagnostic.h5",
                  "run.lock", "summary.json", "frames.extxyz", "series.pvd"):
         assert name in outputs, name
+
+
+def test_a_stop_request_is_honoured_even_if_its_exception_was_swallowed(tmp_path):
+    """A SIGTERM handler's KeyboardInterrupt can be lost inside a finaliser ("Exception
+    ignored in ..."); the run then stops at its next record on the flag the handler set."""
+    import mdfilm.run as mr
+    from run_configs import tiny_config, write_config
+
+    cfg = write_config(tmp_path / "c.toml", tiny_config(n_depths=8))
+
+    def log(line):
+        if "record" in line and mr._STOP[0] is None:
+            mr.request_stop(15)  # as the handler does, without raising
+
+    with pytest.raises(mr.RunInterrupted):
+        mr.run(cfg, out=tmp_path / "run", log=log)
+    assert not (tmp_path / "run" / "force.csv").exists()  # not finished
+    mr._STOP[0] = None
