@@ -335,20 +335,27 @@ class _Progress:
         self.step0 = step
         self.t0 = _time.perf_counter()
 
-    def update(self, k_done: int, step: int, depth_m: float, force_n: float) -> None:
+    def update(self, k_done: int, step: int, depth_m: float, force_n: float,
+               eta: float | None = None) -> None:
+        """``eta``: the run's revised estimate of the time left (mdfilm.io.walltime); the
+        bar's own ETA (records at a constant rate) underestimates, the depths cost more as
+        the film folds."""
         now = _time.perf_counter()
         el = max(now - self.t0, 1e-9)
         rate = (step - (self.step0 or 0)) / el
         if self.bar is not None:
             self.bar.set_postfix_str(f"depth {depth_m * 1e3:.4g} mm, F {force_n * 1e3:.4g} mN, "
-                                     f"{rate:.3g} steps/s", refresh=False)
+                                     f"{rate:.3g} steps/s"
+                                     + (f", left ~{rf.human_seconds(eta)}" if eta is not None
+                                        else ""), refresh=False)
             self.bar.update(k_done - self.bar.n)
         elif self.mode == "lines":
             if now - self.last_line >= PROGRESS_LINE_EVERY or k_done == self.total:
                 self.last_line = now
                 done = k_done - self.done0
                 left = self.total - k_done
-                eta = el / done * left if done > 0 else float("nan")
+                if eta is None:
+                    eta = el / done * left if done > 0 else float("nan")
                 msg = (f"record {k_done}/{self.total}: depth {depth_m * 1e3:.4g} mm, "
                        f"F {force_n * 1e3:.4g} mN, {rate:.3g} steps/s, "
                        f"ETA {rf.human_seconds(eta)}")
@@ -808,7 +815,14 @@ class _Run(_RunSetup):
         if not isinstance(state, dict) or int(state.get("index", -1)) != sim.index:
             state = sim.state()
         self.good = (state, k + 1, self.n_frames)
-        self.prog.update(k + 1, sim.step, row["depth"], row["force"])
+        now = _time.perf_counter()
+        eta = None
+        rev = getattr(self, "revision", None)
+        if rev is not None:  # the wall-time estimate, revised from this record's cost
+            eta, line = rev.record(k + 1, int(row["n_iter"]), now - self.t_record)
+            self.log.file_only(line)
+        self.t_record = now
+        self.prog.update(k + 1, sim.step, row["depth"], row["force"], eta)
         # the end of the loading leg (the end of the run gets its own checkpoint)
         end_of_phase = sim.index == sim.n_load < len(sim.schedule)
         last = sim.index >= len(sim.schedule)  # the final checkpoint follows at once
@@ -844,6 +858,7 @@ class _Run(_RunSetup):
                 self.good = (sim.state(), 0, 0)
                 self._checkpoint(*self.good)
             self.prog.start(sim.step)
+            self.t_record = _time.perf_counter()
             L.line(f"indenting: {len(sim.schedule) - sim.index} records to go")
             sim.run(on_record=self._on_record)
             self.prog.close()

@@ -15,10 +15,7 @@ import numpy as np
 from .. import __version__
 from ..config import AUTO
 from . import runfiles as rf
-
-#: Guess of the relaxation iterations per recorded depth, per lattice row (for the wall-time
-#: estimate only: a relaxation's information has to cross the domain).
-ITERATIONS_PER_SIDE = 12.0
+from . import walltime as wt
 
 
 def versions() -> dict:
@@ -75,16 +72,18 @@ def write_header(r, ck) -> None:
         L.warning(w)
     for ln in describe_preset(cfg):
         L.line(ln)
-    t_force = _time_forces(r, ck)
+    t_iter = _time_forces(r, ck)
     _scales(r)
     _box(r)
     _numerics(r)
-    _estimate(r, ck, t_force)
+    _estimate(r, ck, t_iter)
 
 
 def _time_forces(r, ck) -> float:
-    """A few force evaluations: compiles (or loads) the kernels, times them, and makes
-    numba.threading_layer() valid (it is only defined after a parallel kernel ran)."""
+    """Force evaluations: the first compiles (or loads) the kernels and makes
+    numba.threading_layer() valid (it is only defined after a parallel kernel ran); then the
+    cost of one evaluation and of one FIRE iteration, warm, median of batches
+    (:func:`mdfilm.io.walltime.time_iteration`). Returns the seconds per iteration."""
     import numba
 
     sim, L, cfg = r.sim, r.log, r.cfg
@@ -95,11 +94,8 @@ def _time_forces(r, ck) -> float:
     t0 = _time.perf_counter()
     sim.system.compute(pos, scratch)
     t_first = _time.perf_counter() - t0
-    n_eval = 3
-    t0 = _time.perf_counter()
-    for _ in range(n_eval):
-        sim.system.compute(pos, scratch)
-    t_force = (_time.perf_counter() - t0) / n_eval
+    t_force, t_iter = wt.time_iteration(sim)
+    r.t_force, r.t_iter = t_force, t_iter
     try:
         layer = numba.threading_layer()
     except Exception as e:  # pragma: no cover - "not initialised" on odd builds
@@ -109,7 +105,8 @@ def _time_forces(r, ck) -> float:
            "([run] threads = 0)" if getattr(sim.system, "governor", None) else "")
     L.line(f"  threads: {sim.system.threads} (numba threading layer {layer}, "
            f"NUMBA_NUM_THREADS = {numba.config.NUMBA_NUM_THREADS}{gov}); first evaluation "
-           f"{t_first:.2f} s, then {t_force * 1e3:.3g} ms per force evaluation")
+           f"{t_first:.2f} s, then {t_force * 1e3:.3g} ms per force evaluation, "
+           f"{t_iter * 1e3:.3g} ms per FIRE iteration (warm, median of 5 batches)")
     if ck is not None and ck.threads != sim.system.threads:
         L.warning(f"resuming with {sim.system.threads} threads, the checkpoint ran with "
                   f"{ck.threads}: the force sums are split per thread, so the result will "
@@ -118,7 +115,7 @@ def _time_forces(r, ck) -> float:
             r.threads_arg is None and ck is None:
         L.warning(f"run.threads = {cfg.run.threads}: only {sim.system.threads} threads "
                   "available")
-    return t_force
+    return t_iter
 
 
 def _scales(r) -> None:
@@ -189,26 +186,59 @@ def _numerics(r) -> None:
         L.line(ln)
 
 
-def _estimate(r, ck, t_force: float) -> None:
-    """The wall-time estimate, and the force.csv columns."""
+def _lengths(r) -> tuple[float, float]:
+    """(l_c, l_curv) in m: the theory's scales when they are known, else the config's."""
+    s = getattr(r, "scales", None)
+    try:
+        return float(s.capillary_length), float(s.curvature_length)
+    except (AttributeError, TypeError, ValueError):
+        return float(r.cfg.capillary_length), float(r.cfg.curvature_length)
+
+
+def model_evaluations(r) -> tuple[float, np.ndarray]:
+    """(flat start, per record of the schedule): the FIRE evaluations the model predicts
+    (:func:`mdfilm.io.walltime.fire_evaluations`)."""
+    cfg, scene, sim = r.cfg, r.scene, r.sim
+    lc, lcurv = _lengths(r)
+    depths = np.asarray(sim.schedule, dtype=np.float64) * scene.units.length / lcurv
+    return wt.fire_evaluations(depths, lc / scene.units.length, cfg.protocol.relax_ftol,
+                               cfg.film.model, cfg.liquid.model)
+
+
+def dynamic_steps(r) -> float:
+    """Integration steps of the dynamic protocol's probe travel (both legs)."""
+    cfg, scene, sim = r.cfg, r.scene, r.sim
+    p, travel = cfg.protocol, scene.max_depth
+    if p.speed_ramp and 0 < sim.schedule[0] < travel:  # the ramp's coordinate u(depth)
+        travel = sim.schedule[0] * (1.0 + np.log(travel / sim.schedule[0]))
+    steps = travel / max(scene.speed() * sim.dt, 1e-300)
+    return float(steps * (2.0 if p.unload else 1.0))
+
+
+def _estimate(r, ck, t_iter: float) -> None:
+    """The wall-time estimate (docs/WALLTIME.md), ``r.revision`` that revises it after every
+    record, and the force.csv columns."""
     cfg, scene, sim, L = r.cfg, r.scene, r.sim, r.log
-    p, lat, n_rec = cfg.protocol, scene.lattice, len(sim.schedule)
-    per_iter = t_force * 1.2
+    p = cfg.protocol
+    start = ck.n_records if ck is not None else 0
+    flat, per_depth = model_evaluations(r)
+    flat = 0.0 if sim.relaxed else flat
     if p.mode == "dynamic":
-        travel = scene.max_depth
-        if p.speed_ramp and 0 < sim.schedule[0] < travel:  # the ramp's coordinate u(depth)
-            travel = sim.schedule[0] * (1.0 + np.log(travel / sim.schedule[0]))
-        steps = travel / max(scene.speed() * sim.dt, 1e-300)
-        steps *= 2.0 if p.unload else 1.0
-        iters = steps + ITERATIONS_PER_SIDE * max(lat.nx, lat.ny)
+        steps = dynamic_steps(r) * max(0.0, 1.0 - start / max(len(sim.schedule), 1))
+        iters, what = steps + flat, f"{steps:.3g} integration steps + {flat:.3g} flat-start"
+        r.revision = wt.Revision(per_depth, start, steps_left=steps)
     else:
-        iters = ITERATIONS_PER_SIDE * max(lat.nx, lat.ny) * (n_rec + 1)
-    if ck is not None:
-        iters *= max(0.0, 1.0 - ck.n_records / max(n_rec, 1))
-    r.est_wall = iters * per_iter
-    L.line(f"estimated wall time: ~{rf.human_seconds(r.est_wall)} (rough: "
-           f"{t_force * 1e3:.3g} ms per force evaluation x ~{iters:.3g} "
-           f"{'steps' if p.mode == 'dynamic' else 'relaxation iterations (a guess)'})")
+        iters = flat + float(per_depth[start:].sum())
+        what = (f"{iters:.3g} FIRE evaluations modelled for {len(per_depth) - start} depths "
+                f"({per_depth[start]:.3g} at the first, {per_depth[-1]:.3g} at the last)")
+        r.revision = wt.Revision(per_depth, start)
+    note = ""
+    if p.mode != "dynamic" and (p.solver != "fire" or p.preconditioner != "none"):
+        note = (f"; calibrated for FIRE without preconditioner, not for solver = {p.solver}, "
+                f"preconditioner = {p.preconditioner}: revised after each depth")
+    r.est_wall = iters * t_iter
+    L.line(f"estimated wall time: ~{rf.human_seconds(r.est_wall)} ({t_iter * 1e3:.3g} ms per "
+           f"iteration x {what}; revised in run.log after each record{note})")
     L.line("force.csv columns: " + ",".join(rf.force_columns(scene.active)) + " (SI; time "
            + ("= reduced time t/tau)" if p.mode == "dynamic"
               else "= cumulative relaxation count)"))
@@ -269,5 +299,5 @@ def run_parameters(r, flatten) -> dict:
     return params
 
 
-__all__ = ["ITERATIONS_PER_SIDE", "fmt_m", "memory_estimate", "run_parameters", "versions",
+__all__ = ["dynamic_steps", "fmt_m", "model_evaluations", "memory_estimate", "run_parameters", "versions",
            "write_header"]
