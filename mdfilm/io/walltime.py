@@ -130,6 +130,8 @@ class Revision:
                           f"{self.steps_left:.4g} steps to go, {per * 1e3:.3g} ms/step)")
         done = self.model[self.start:self.start + n_done]
         ratio = np.asarray(self.n_iter, dtype=np.float64) / np.maximum(done, 1.0)
+        if self.start == 0 and n_done > 1:  # the first depth (from the flat start, no
+            ratio = ratio[1:]                # predictor) is no guide to the others
         scale = float(np.median(ratio[-w:]))
         left = scale * float(self.model[k_done:].sum()) * per
         return left, (f"remaining ~{human_seconds(left)} (from {n_done} depths: median "
