@@ -185,8 +185,42 @@ def backtest(th: np.ndarray, run: dict, f_init: float, frac: float = 1.0 / 3.0) 
     tb = table([run], f_init)
     m, n = np.exp(log_model(th, tb))[1:], tb["n"][1:].astype(float)
     k = max(1, int(round(frac * len(n))))
-    s = np.median((n[:k] / m[:k])[-5:])
+    r = n[:k] / m[:k]
+    s = np.median((r[1:] if k > 1 else r)[-5:])  # as mdfilm.io.walltime.Revision
     return float(s * m[k:].sum() / n[k:].sum())
+
+
+def validate(log: Path) -> dict:
+    """A run.log of this version: the header's estimate against the time from that line to
+    "done", and the revision after the record at 1/3 of the run against the time left then."""
+    est, rev, done, hdr, evals = None, [], None, (float("nan"),) * 2, 0
+    for line in log.read_text().splitlines():
+        m = _TS.match(line)
+        if not m:
+            continue
+        t, s = dt.datetime.fromisoformat(m.group(1)).timestamp(), m.group(2)
+        g = _PAT["est"].search(s)
+        if g:
+            est = (t, float(g[1]) * _UNIT[g[2]])
+        g = re.search(r"\(([\d.e+-]+) ms per iteration x ([\d.e+-]+) FIRE evaluations", s)
+        if g:
+            hdr = (float(g[1]), float(g[2]))
+        g = _PAT["flat"].search(s) or _PAT["record"].search(s)
+        if g:
+            evals += int(g[1] if s.startswith("flat") else g[4])
+        g = re.search(r"^remaining ~([\d.]+) (s|min|h)", s)
+        if g:
+            rev.append((t, float(g[1]) * _UNIT[g[2]]))
+        if s.startswith("done:"):
+            done = t
+    k = max(1, int(round(len(rev) / 3.0)))
+    t_k, left_k = rev[k - 1]
+    return {"log": str(log), "header_estimate_s": est[1], "actual_s": done - est[0],
+            "ratio": est[1] / max(done - est[0], 1.0), "revision_at": k,
+            "revised_remaining_s": left_k, "actual_remaining_s": done - t_k,
+            "revision_ratio": left_k / max(done - t_k, 1.0), "header_ms_per_iter": hdr[0],
+            "header_evals": hdr[1], "evals": evals,
+            "run_ms_per_eval": 1e3 * (done - est[0]) / max(evals, 1)}
 
 
 def main() -> None:
@@ -194,6 +228,7 @@ def main() -> None:
     ap.add_argument("dirs", nargs="+")
     ap.add_argument("--check", nargs="*", default=[], help="run.log files to check (not fit)")
     ap.add_argument("--accuracy-csv", default="docs/accuracy_cost.csv")
+    ap.add_argument("--validate", nargs="*", default=[], help="run.log files of this version")
     ap.add_argument("--json")
     a = ap.parse_args()
     f_init = tolerance_f_init(Path(a.accuracy_csv))
@@ -223,6 +258,14 @@ def main() -> None:
         r["model"] = "lat_spr"
         print(f"  check {p}: evals pred/actual {total_ratio(th, r, f_init):.2f}, revision at "
               f"1/3 {backtest(th, r, f_init):.2f}")
+    for p in a.validate:
+        v = validate(Path(p))
+        print(f"  validate {p}: header ~{v['header_estimate_s']:.0f} s, actual "
+              f"{v['actual_s']:.0f} s (ratio {v['ratio']:.2f}); after record "
+              f"{v['revision_at']}: ~{v['revised_remaining_s']:.0f} s left, actual "
+              f"{v['actual_remaining_s']:.0f} s (ratio {v['revision_ratio']:.2f}); evals "
+              f"modelled {v['header_evals']:.4g} / run {v['evals']}, ms per iteration "
+              f"measured {v['header_ms_per_iter']:.3g} / run {v['run_ms_per_eval']:.3g}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1) + "\n")
 
