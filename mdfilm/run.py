@@ -815,13 +815,7 @@ class _Run(_RunSetup):
         if not isinstance(state, dict) or int(state.get("index", -1)) != sim.index:
             state = sim.state()
         self.good = (state, k + 1, self.n_frames)
-        now = _time.perf_counter()
-        eta = None
-        rev = getattr(self, "revision", None)
-        if rev is not None:  # the wall-time estimate, revised from this record's cost
-            eta, line = rev.record(k + 1, int(row["n_iter"]), now - self.t_record)
-            self.log.file_only(line)
-        self.t_record = now
+        eta = self.revision.log_record(self.log, k + 1, int(row["n_iter"]))  # io.walltime
         self.prog.update(k + 1, sim.step, row["depth"], row["force"], eta)
         # the end of the loading leg (the end of the run gets its own checkpoint)
         end_of_phase = sim.index == sim.n_load < len(sim.schedule)
@@ -858,7 +852,7 @@ class _Run(_RunSetup):
                 self.good = (sim.state(), 0, 0)
                 self._checkpoint(*self.good)
             self.prog.start(sim.step)
-            self.t_record = _time.perf_counter()
+            self.revision.mark()
             L.line(f"indenting: {len(sim.schedule) - sim.index} records to go")
             sim.run(on_record=self._on_record)
             self.prog.close()

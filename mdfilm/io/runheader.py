@@ -299,5 +299,5 @@ def run_parameters(r, flatten) -> dict:
     return params
 
 
-__all__ = ["dynamic_steps", "fmt_m", "model_evaluations", "memory_estimate", "run_parameters", "versions",
-           "write_header"]
+__all__ = ["dynamic_steps", "fmt_m", "memory_estimate", "model_evaluations", "run_parameters",
+           "versions", "write_header"]

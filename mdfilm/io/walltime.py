@@ -111,6 +111,20 @@ class Revision:
         self.steps_left = steps_left  # dynamic: integration steps still to run
         self.n_iter: list[int] = []
         self.wall: list[float] = []
+        self.t_last = _time.perf_counter()
+
+    def mark(self) -> None:
+        """The clock of the next record starts now (the indentation begins)."""
+        self.t_last = _time.perf_counter()
+
+    def log_record(self, log, k_done: int, n_iter: int) -> float:
+        """:meth:`record` with the wall time since the last record (or :meth:`mark`); writes
+        its line to run.log (``log.file_only``); returns the remaining seconds."""
+        now = _time.perf_counter()
+        left, line = self.record(k_done, n_iter, now - self.t_last)
+        self.t_last = now
+        log.file_only(line)
+        return left
 
     def record(self, k_done: int, n_iter: int, wall_s: float) -> tuple[float, str]:
         """After record ``k_done`` (1-based) cost ``n_iter`` evaluations/steps and ``wall_s``:
