@@ -2,7 +2,12 @@
 iterations (= force evaluations) per depth and the wall time per depth; fit the iterations per
 depth of the wall-time estimate (docs/WALLTIME.md).
 
-    python scripts/walltime_fit.py /work/wt-study/runs/regime4 [--json docs/walltime_fit.json]
+    python scripts/walltime_fit.py docs/walltime_runs --check docs/walltime_validation/qs_base/run.log \
+        --validate docs/walltime_validation/{qs,R8_*}/run.log --json docs/walltime_fit.json
+
+docs/walltime_runs: the run.log files of the regime-IV study (/work/wt-study/runs/regime4,
+21:19 UTC 2026-12-17; term lines and tracebacks left out); docs/walltime_validation: the
+validation runs of docs/WALLTIME.md.
 """
 from __future__ import annotations
 
@@ -258,8 +263,10 @@ def main() -> None:
         r["model"] = "lat_spr"
         print(f"  check {p}: evals pred/actual {total_ratio(th, r, f_init):.2f}, revision at "
               f"1/3 {backtest(th, r, f_init):.2f}")
+    out["validation"] = []
     for p in a.validate:
         v = validate(Path(p))
+        out["validation"].append(v)
         print(f"  validate {p}: header ~{v['header_estimate_s']:.0f} s, actual "
               f"{v['actual_s']:.0f} s (ratio {v['ratio']:.2f}); after record "
               f"{v['revision_at']}: ~{v['revised_remaining_s']:.0f} s left, actual "

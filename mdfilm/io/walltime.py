@@ -9,7 +9,7 @@ Quasi-static FIRE: evaluations per depth (one force evaluation per FIRE iteratio
     T(ftol) = ln(F_INIT/ftol) / ln(F_INIT/1e-3)                        (FIRE converges linearly)
 
 ``m`` is the film x liquid model combination. The constants are the least-squares fit of
-``scripts/walltime_fit.py`` on ln(evaluations) of the 205 converged depths of the 15 regime-IV
+``scripts/walltime_fit.py`` on ln(evaluations) of the 206 converged depths of the 15 regime-IV
 study runs (5,016-80,256 particles, l_c/a = 3-12, ftol = 1e-3; ``docs/walltime_fit.json``, rms
 0.54 in ln n per depth); F_INIT from the relaxation-tolerance rows of docs/accuracy_cost.csv.
 Dynamic protocol: the steps are known exactly.
@@ -26,12 +26,12 @@ import numpy as np
 FTOL_REF = 1e-3
 F_INIT = 0.49962
 #: exponent of l_c/a, ln of the first-depth and flat-start factors
-ALPHA, LN_FIRST, LN_FLAT = 1.632, 1.156, -1.548
+ALPHA, LN_FIRST, LN_FLAT = 1.63, 1.153, -1.551
 #: (ln A_m, ln d_m, p_m) per (film.model, liquid.model)
-MODEL = {("lattice", "springs"): (5.228, -0.3633, 2.562),
-         ("lattice", "area"): (4.536, -1.199, 2.789),
-         ("tension_field", "springs"): (5.322, 0.2178, 4.311),
-         ("tension_field", "area"): (5.022, -0.4127, 4.688)}
+MODEL = {("lattice", "springs"): (5.233, -0.362, 2.564),
+         ("lattice", "area"): (4.542, -1.198, 2.79),
+         ("tension_field", "springs"): (5.325, 0.2183, 4.314),
+         ("tension_field", "area"): (5.032, -0.4054, 4.787)}
 #: the revision's scale: median (measured / model) over the last this many depths
 REVISION_WINDOW = 5
 
