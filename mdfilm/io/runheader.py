@@ -222,7 +222,9 @@ def _estimate(r, ck, t_iter: float) -> None:
     p = cfg.protocol
     start = ck.n_records if ck is not None else 0
     flat, per_depth = model_evaluations(r)
-    flat = 0.0 if sim.relaxed else flat
+    # (a checkpoint is restored after the header: its state says whether the start is relaxed)
+    if sim.relaxed or (ck is not None and bool(ck.state.get("relaxed", False))):
+        flat = 0.0
     if p.mode == "dynamic":
         steps = dynamic_steps(r) * max(0.0, 1.0 - start / max(len(sim.schedule), 1))
         iters, what = steps + flat, f"{steps:.3g} integration steps + {flat:.3g} flat-start"
