@@ -2,7 +2,8 @@
 iterations (= force evaluations) per depth and the wall time per depth; fit the iterations per
 depth of the wall-time estimate (docs/WALLTIME.md).
 
-    python scripts/walltime_fit.py docs/walltime_runs --check docs/walltime_validation/qs_base/run.log \
+    python scripts/walltime_fit.py docs/walltime_runs \
+        --check docs/walltime_validation/qs_base/run.log \
         --validate docs/walltime_validation/{qs,R8_*,final_*}/run.log --json docs/walltime_fit.json
 
 docs/walltime_runs: the run.log files of the regime-IV study (/work/wt-study/runs/regime4,
