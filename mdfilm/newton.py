@@ -29,14 +29,12 @@ every Hessian-vector product), the meaning FIRE's iteration count has (one evalu
 """
 from __future__ import annotations
 
-import time as _time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
-from .hessian import rigid_modes, stiff_hessian
+from .precondition import StiffPreconditioner
 from .protocols import FireRelax
 
 
@@ -51,6 +49,18 @@ class NewtonResult:
     n_cg: int = 0        #: Hessian-vector products
     n_precond: int = 0   #: preconditioner builds
     t_precond: float = 0.0  #: wall time of the preconditioner builds [s]
+
+
+@dataclass
+class _State:
+    """One :meth:`NewtonTR.minimize` call's iterate bookkeeping (``x_old``, ``f_try``: (N, 3)
+    scratch for a trial step)."""
+    energy: float
+    x_old: np.ndarray
+    f_try: np.ndarray
+    fmax: float = np.inf
+    it: int = 0          #: accepted or rejected trial steps
+    n_reject: int = 0    #: consecutive rejections
 
 
 def _fmax(f: np.ndarray) -> float:
@@ -82,14 +92,13 @@ class NewtonTR:
 
     def __init__(self, force_fn, system, pos, ftol=1e-5, max_evals=200_000, extra_stop=None,
                  preconditioner="amg", max_move=0.2, shift=None, fd_step=1e-6,
-                 max_cg=300, rebuild_every=5, forcing=0.1):
+                 max_cg=300, rebuild_every=5, forcing=0.1, reuse_precond=False):
         self.force_fn = force_fn
         self.system = system
         self.pos = pos
         self.ftol = float(ftol)
         self.max_evals = int(max_evals)
         self.extra_stop = extra_stop
-        self.preconditioner = preconditioner
         self.max_move = float(max_move)
         k_liq = 1.0 / np.sqrt(3.0)
         for t in system.terms:
@@ -97,12 +106,15 @@ class NewtonTR:
                 k_liq = t.k
         # the shift keeps M definite (the free in-plane translations of a periodic bath);
         # small against every stiffness the film has, so low modes stay well preconditioned
-        self.shift = 1e-2 * k_liq if shift is None else float(shift)
+        shift = 1e-2 * k_liq if shift is None else float(shift)
+        self.pc = StiffPreconditioner(system, preconditioner, shift, rebuild_every)
         self.fd_step = float(fd_step)
         self.max_cg = int(max_cg)
         #: inexact Newton: CG stops when the largest residual is this fraction of the force
         self.forcing = float(forcing)
-        self.rebuild_every = int(rebuild_every)
+        #: keep the preconditioner from one call (depth) to the next instead of rebuilding it
+        #: at the start of each (``rebuild_every``: trial steps between rebuilds)
+        self.reuse_precond = bool(reuse_precond)
         self.delta = None  # trust radius (M-norm), kept from one call to the next
         #: per step ``(why, H.v so far, rho, scale, largest move, delta, fmax)`` when a list
         self.trace = None
@@ -115,32 +127,10 @@ class NewtonTR:
         self._n = n
 
     # ------------------------------------------------------------------ pieces
-    def _build_precond(self, x):
-        t0 = _time.perf_counter()
-        M = stiff_hessian(self.system, x, shift=self.shift)
-        if self.preconditioner == "amg":
-            import pyamg
-
-            # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
-            # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
-            ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
-                                                   max_coarse=500, coarse_solver="splu")
-            solve = ml.aspreconditioner(cycle="V")
-            apply = solve.matvec
-        elif self.preconditioner == "ilu":
-            ilu = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10)
-            apply = ilu.solve
-        else:
-            raise ValueError(f"unknown preconditioner {self.preconditioner!r}")
-        self._M = M
-        self._apply = apply
-        self._n_pc += 1
-        self._t_pc += _time.perf_counter() - t0
-
     def _precond(self, r: np.ndarray) -> np.ndarray:
         """``P M^-1 r`` (flat (3N,)); P removes the groups' mean in-plane part, as the force
         function does, so the direction stays in the constrained subspace."""
-        y = np.asarray(self._apply(r), dtype=np.float64).reshape(-1, 3)
+        y = self.pc.apply(r)
         self._project(y)
         return y.reshape(-1)
 
@@ -170,7 +160,7 @@ class NewtonTR:
         return ((self._fb - self._fa) / (2.0 * h)).reshape(-1)
 
     def _mnorm2(self, a, b):
-        return float(a @ (self._M @ b))
+        return self.pc.mnorm2(a, b)
 
     def _boundary(self, z, d, delta):
         """tau >= 0 with ||z + tau d||_M = delta."""
@@ -230,10 +220,11 @@ class NewtonTR:
         f = self.f
         self._evals = 0
         self._n_hvp = 0
-        self._n_pc = 0
-        self._t_pc = 0.0
         saved_max = self.max_evals
         self.max_evals = budget
+        if not self.reuse_precond:
+            self.pc.discard()
+        self._pc0 = (self.pc.n_builds, self.pc.t_builds)  # this call's builds: the difference
         try:
             with threadpool_limits(1, "blas"):
                 # BLAS threads spinning against numba's on a shared machine made the vector
@@ -243,97 +234,108 @@ class NewtonTR:
             self.max_evals = saved_max
             self.total_iter += self._evals
 
-    def _result(self, ok, fmax, energy, why, n_newton):
-        return NewtonResult(ok, self._evals, fmax, energy, why, n_newton, self._n_hvp,
-                            self._n_pc, self._t_pc)
+    def _result(self, ok, st, why):
+        return NewtonResult(ok, self._evals, st.fmax, st.energy, why, st.it, self._n_hvp,
+                            self.pc.n_builds - self._pc0[0], self.pc.t_builds - self._pc0[1])
 
     def _minimize(self, x, f) -> NewtonResult:
-        energy = self.force_fn(x, f)
+        """The outer loop: a trust-region step per iteration until converged or failed."""
+        st = _State(energy=self.force_fn(x, f), x_old=np.empty_like(x), f_try=np.empty_like(f))
         self._evals += 1
         self._stale = False
-        fmax = _fmax(f)
-        x_old = np.empty_like(x)
-        f_try = np.empty_like(f)
-        it = 0
-        n_reject = 0
-        since_build = self.rebuild_every
+        st.fmax = _fmax(f)
         while True:
-            if not (np.isfinite(energy) and np.isfinite(fmax)):
-                return self._result(False, fmax, energy, "non-finite force or energy", it)
-            if self._done(x, f, fmax):
-                return self._result(True, fmax, energy, "converged", it)
-            if self._evals + 3 > self.max_evals:
-                return self._result(False, fmax, energy,
-                                    f"evaluation budget ({self.max_evals}) spent", it)
-            if since_build >= self.rebuild_every:
-                self._build_precond(x)
-                since_build = 0
+            stop = self._check(x, f, st)
+            if stop is not None:
+                return stop
+            if self.pc.stale:
+                self.pc.build(x)
             g = -f.reshape(-1)
-            if it == 0 and n_reject == 0:
-                # each depth starts from a new predicted state: the radius left by the last
-                # depth's end game is far too small for it (measured: ~10 doublings lost);
-                # twice the M-norm of the preconditioned gradient step (~ the Newton step)
-                y = self._precond(g)
-                self.delta = 2.0 * np.sqrt(max(float(g @ y), 1e-300))
-            # inexact Newton: the linear residual tightens as the force falls, and ends a
-            # little below the tolerance so that an accepted step can converge
-            rtol = max(self.forcing * fmax, 0.3 * self.ftol)
-            if fmax < self.ftol:  # only the Archimedes residual is left: go further
-                rtol = 0.1 * fmax
-            p, Hp, why = self._steihaug(x, g, self.delta, rtol)
+            if st.it == 0 and st.n_reject == 0:
+                self._initial_radius(g)
+            p, Hp, why = self._steihaug(x, g, self.delta, self._rtol(st.fmax))
             if why == "budget":
-                return self._result(False, fmax, energy,
-                                    f"evaluation budget ({self.max_evals}) spent", it)
-            # cap the largest particle move (a fold's contact barrier is finite)
-            p3 = p.reshape(-1, 3)
-            pmax = float(np.sqrt(np.einsum("ij,ij->i", p3, p3).max()))
-            s = 1.0
-            if pmax > self.max_move:
-                s = self.max_move / pmax
-            pred = -(s * float(g @ p) + 0.5 * s * s * float(p @ Hp))
-            if pred <= 0.0:
-                # only rounding in the finite-difference curvature can do this: shrink
-                self.delta *= 0.25
-                n_reject += 1
-                if n_reject > 30:
-                    return self._result(False, fmax, energy,
-                                        "trust region collapsed (no predicted decrease)", it)
-                continue
-            x_old[:] = x
-            x += s * p3
-            e_try = self.force_fn(x, f_try)
-            self._evals += 1
-            it += 1
-            since_build += 1
-            # the energy difference is swamped by rounding near convergence (a sum of ~N
-            # terms); there the trapezoid rule on the forces measures the decrease
-            ared = energy - e_try
-            if abs(pred) < 1e-9 * (abs(energy) + 1.0):
-                ared = 0.5 * s * float((f.reshape(-1) + f_try.reshape(-1)) @ p)
-            rho = ared / pred if np.isfinite(e_try) else -np.inf
-            pm = s * np.sqrt(max(self._mnorm2(p, p), 0.0))
-            if rho < 0.25:
-                self.delta = 0.25 * pm
-            elif rho > 0.75 and (why in ("boundary", "negative curvature")
-                                 or pm >= 0.8 * self.delta):
-                # from the step actually taken: a step cut to max_move must not let the
-                # radius grow without bound (seen: 1e7 after a run of capped steps)
-                self.delta = 2.0 * min(self.delta, pm)
-            if self.trace is not None:
-                self.trace.append((why, self._n_hvp, rho, s, s * pmax, self.delta, fmax))
-            if rho > 1e-4:
-                self._stale = False
-                energy = e_try
-                f[:] = f_try
-                fmax = _fmax(f)
-                n_reject = 0
-            else:
-                x[:] = x_old
-                self._stale = True
-                n_reject += 1
-                if n_reject > 30:
-                    return self._result(False, fmax, energy,
-                                        "trust region collapsed (30 rejected steps)", it)
+                return self._result(False, st, f"evaluation budget ({self.max_evals}) spent")
+            stop = self._take_step(x, f, g, p, Hp, why, st)
+            if stop is not None:
+                return stop
+
+    def _check(self, x, f, st) -> NewtonResult | None:
+        """The result when the state ends the call (converged, non-finite, budget)."""
+        if not (np.isfinite(st.energy) and np.isfinite(st.fmax)):
+            return self._result(False, st, "non-finite force or energy")
+        if self._done(x, f, st.fmax):
+            return self._result(True, st, "converged")
+        if self._evals + 3 > self.max_evals:
+            return self._result(False, st, f"evaluation budget ({self.max_evals}) spent")
+        return None
+
+    def _initial_radius(self, g: np.ndarray) -> None:
+        """Each depth starts from a new predicted state: the radius left by the last depth's
+        end game is far too small for it (measured: ~10 doublings lost). Twice the M-norm of
+        the preconditioned gradient step (~ the Newton step)."""
+        y = self._precond(g)
+        self.delta = 2.0 * np.sqrt(max(float(g @ y), 1e-300))
+
+    def _rtol(self, fmax: float) -> float:
+        """Inexact Newton: the linear residual (largest per particle, gamma a) tightens as the
+        force falls and ends a little below the tolerance so that an accepted step can
+        converge; when only the Archimedes residual is left, it goes further."""
+        if fmax < self.ftol:
+            return 0.1 * fmax
+        return max(self.forcing * fmax, 0.3 * self.ftol)
+
+    def _take_step(self, x, f, g, p, Hp, why, st) -> NewtonResult | None:
+        """Try ``x + s p`` (``s`` caps the largest move at ``max_move``), update the radius,
+        accept or reject; a result when the trust region collapsed."""
+        p3 = p.reshape(-1, 3)
+        pmax = float(np.sqrt(np.einsum("ij,ij->i", p3, p3).max()))
+        s = self.max_move / pmax if pmax > self.max_move else 1.0
+        pred = -(s * float(g @ p) + 0.5 * s * s * float(p @ Hp))
+        if pred <= 0.0:
+            # only rounding in the finite-difference curvature can do this: shrink
+            self.delta *= 0.25
+            return self._rejected(st, "trust region collapsed (no predicted decrease)")
+        st.x_old[:] = x
+        x += s * p3
+        e_try = self.force_fn(x, st.f_try)
+        self._evals += 1
+        st.it += 1
+        self.pc.age += 1
+        # the energy difference is swamped by rounding near convergence (a sum of ~N
+        # terms); there the trapezoid rule on the forces measures the decrease
+        ared = st.energy - e_try
+        if abs(pred) < 1e-9 * (abs(st.energy) + 1.0):
+            ared = 0.5 * s * float((f.reshape(-1) + st.f_try.reshape(-1)) @ p)
+        rho = ared / pred if np.isfinite(e_try) else -np.inf
+        self._update_radius(rho, s * np.sqrt(max(self._mnorm2(p, p), 0.0)), why)
+        if self.trace is not None:
+            self.trace.append((why, self._n_hvp, rho, s, s * pmax, self.delta, st.fmax))
+        if rho > 1e-4:
+            self._stale = False
+            st.energy = e_try
+            f[:] = st.f_try
+            st.fmax = _fmax(f)
+            st.n_reject = 0
+            return None
+        x[:] = st.x_old
+        self._stale = True
+        return self._rejected(st, "trust region collapsed (30 rejected steps)")
+
+    def _rejected(self, st, why: str) -> NewtonResult | None:
+        st.n_reject += 1
+        return self._result(False, st, why) if st.n_reject > 30 else None
+
+    def _update_radius(self, rho: float, pm: float, why: str) -> None:
+        """Standard trust-region update from the ratio ``rho`` and the M-norm ``pm`` of the
+        step actually taken."""
+        if rho < 0.25:
+            self.delta = 0.25 * pm
+        elif rho > 0.75 and (why in ("boundary", "negative curvature")
+                             or pm >= 0.8 * self.delta):
+            # from the step actually taken: a step cut to max_move must not let the
+            # radius grow without bound (seen: 1e7 after a run of capped steps)
+            self.delta = 2.0 * min(self.delta, pm)
 
 
 class NewtonRelax:

@@ -77,3 +77,74 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
     _invert(H, lam)
     return H
+
+
+class StiffPreconditioner:
+    """The Newton solver's preconditioner: ``M = H_stiff + shift I`` (3N x 3N,
+    :func:`mdfilm.hessian.stiff_hessian`) and an approximate inverse of it.
+
+    ``kind = "amg"``: one V-cycle of ``pyamg`` smoothed aggregation with the rigid modes as
+    near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``.
+    ``M`` also defines the trust-region norm (:meth:`mnorm2`), so the two change together.
+
+    :meth:`build` at positions ``x`` ((N, 3), a); :attr:`stale` once ``rebuild_every`` trial
+    steps were taken with it (the caller counts them in :attr:`age`). ``n_builds`` and
+    ``t_builds`` [s] count the builds.
+    """
+
+    def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5):
+        if kind not in ("amg", "ilu"):
+            raise ValueError(f"unknown preconditioner {kind!r}")
+        self.system = system
+        self.kind = kind
+        self.shift = float(shift)
+        self.rebuild_every = int(rebuild_every)
+        self.M = None
+        self._apply = None
+        self.age = 0
+        self.n_builds = 0
+        self.t_builds = 0.0
+
+    @property
+    def built(self) -> bool:
+        return self._apply is not None
+
+    @property
+    def stale(self) -> bool:
+        return self._apply is None or self.age >= self.rebuild_every
+
+    def discard(self) -> None:
+        self._apply = None
+        self.M = None
+
+    def build(self, x: np.ndarray) -> None:
+        import time
+
+        from .hessian import rigid_modes, stiff_hessian
+
+        t0 = time.perf_counter()
+        M = stiff_hessian(self.system, x, shift=self.shift)
+        if self.kind == "amg":
+            import pyamg
+
+            # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
+            # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
+            ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
+                                                   max_coarse=500, coarse_solver="splu")
+            self._apply = ml.aspreconditioner(cycle="V").matvec
+        else:
+            import scipy.sparse.linalg as spla
+
+            self._apply = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10).solve
+        self.M = M
+        self.age = 0
+        self.n_builds += 1
+        self.t_builds += time.perf_counter() - t0
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        """``M^-1 r`` approximately; ``r`` flat (3N,), returns (N, 3) float64."""
+        return np.asarray(self._apply(r), dtype=np.float64).reshape(-1, 3)
+
+    def mnorm2(self, a: np.ndarray, b: np.ndarray) -> float:
+        """``a . M b`` for flat (3N,) vectors."""
+        return float(a @ (self.M @ b))
