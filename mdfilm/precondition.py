@@ -14,6 +14,9 @@ contact pair's normal stiffness as estimates: a preconditioner only has to be cl
 without blocks raises instead of being skipped. Non-convex parts (compressed bonds' negative
 transverse stiffness) are clipped at zero, so ``P_i`` is symmetric positive definite. Storage
 ``(N, 6)``: the inverse blocks in the order xx, yy, zz, xy, xz, yz.
+
+:class:`StiffPreconditioner` is the Newton solver's (:mod:`mdfilm.newton`): the sparse stiff
+Hessian and an algebraic-multigrid V-cycle on it.
 """
 from __future__ import annotations
 
@@ -85,20 +88,34 @@ class StiffPreconditioner:
 
     ``kind = "amg"``: one V-cycle of ``pyamg`` smoothed aggregation with the rigid modes as
     near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``.
-    ``M`` also defines the trust-region norm (:meth:`mnorm2`), so the two change together.
+    ``M`` can also define the trust-region norm (:meth:`mnorm2`), so the two change together.
+    (``"ilu"`` at ``drop_tol = 1e-4``: CG on the quickstart's M did not converge in 5000
+    iterations, measured; AMG took 9-14.)
 
     :meth:`build` at positions ``x`` ((N, 3), a); :attr:`stale` once ``rebuild_every`` trial
     steps were taken with it (the caller counts them in :attr:`age`). ``n_builds`` and
     ``t_builds`` [s] count the builds.
     """
 
-    def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5):
+    def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5,
+                 max_coarse: int = 500, cycle: str = "own"):
         if kind not in ("amg", "ilu"):
             raise ValueError(f"unknown preconditioner {kind!r}")
+        if cycle not in ("own", "pyamg"):
+            raise ValueError(f"unknown cycle {cycle!r}")
         self.system = system
         self.kind = kind
         self.shift = float(shift)
         self.rebuild_every = int(rebuild_every)
+        #: the hierarchy stops coarsening at this many unknowns (then a sparse LU). 2500 (two
+        #: levels at 5e3 particles) took 9 CG iterations on the quickstart's M (rtol 1e-6)
+        #: against 14 with 500, for a similar cycle, but moved a fold state (see newton.py)
+        self.max_coarse = int(max_coarse)
+        #: "pyamg": ``aspreconditioner().matvec``; "own": :meth:`_vcycle`, the same V-cycle
+        #: (bitwise) without the residual norms and checks pyamg's ``solve`` adds around it:
+        #: 0.82x its CPU time (median of 15 interleaved rounds, quickstart and a 5e3 scene)
+        self.cycle = cycle
+        self._ml = None
         self.M = None
         self._apply = None
         self.age = 0
@@ -130,8 +147,11 @@ class StiffPreconditioner:
             # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
             # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
             ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
-                                                   max_coarse=500, coarse_solver="splu")
-            self._apply = ml.aspreconditioner(cycle="V").matvec
+                                                   max_coarse=self.max_coarse,
+                                                   coarse_solver="splu")
+            self._ml = ml
+            self._apply = self._vcycle if self.cycle == "own" else \
+                ml.aspreconditioner(cycle="V").matvec
         else:
             import scipy.sparse.linalg as spla
 
@@ -140,6 +160,22 @@ class StiffPreconditioner:
         self.age = 0
         self.n_builds += 1
         self.t_builds += time.perf_counter() - t0
+
+    def _vcycle(self, b: np.ndarray, lvl: int = 0) -> np.ndarray:
+        """One V-cycle from a zero guess on ``levels[lvl]`` (what pyamg's ``__solve`` does:
+        presmooth, coarse-grid correction, postsmooth; sparse LU on the coarsest level)."""
+        levels = self._ml.levels
+        L = levels[lvl]
+        x = np.zeros_like(b)
+        L.presmoother(L.A, x, b)
+        coarse_b = L.R @ (b - L.A @ x)
+        if lvl == len(levels) - 2:
+            coarse_x = self._ml.coarse_solver(levels[-1].A, coarse_b)
+        else:
+            coarse_x = self._vcycle(coarse_b, lvl + 1)
+        x += L.P @ coarse_x
+        L.postsmoother(L.A, x, b)
+        return x
 
     def apply(self, r: np.ndarray) -> np.ndarray:
         """``M^-1 r`` approximately; ``r`` flat (3N,), returns (N, 3) float64."""
