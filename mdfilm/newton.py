@@ -4,7 +4,7 @@
 Minimises the total energy at a fixed depth from a warm start (the protocol's secant
 predictor). Each outer iteration solves the trust-region subproblem
 
-    min_p  m(p) = g.p + 1/2 p.H p   subject to  ||p||_M <= Delta
+    min_p  m(p) = g.p + 1/2 p.H p   subject to  ||p||_W <= Delta
 
 by Steihaug's preconditioned conjugate gradients: it stops at the boundary along a direction
 of negative curvature (``d.Hd <= 0``) -- wrinkling and folding are instabilities the path must
@@ -15,16 +15,30 @@ actual energy decrease is at least a fraction of the predicted one.
 * ``g`` is minus the protocol's force function (the forces with the sheet's and the bath's
   mean in-plane force removed: constraints holding both centres of mass, so ``g`` and every
   product ``H v`` live in the constrained subspace and the steps never move those centres).
-* ``H v`` by central differences of that force function, ``-(F(x + h v) - F(x - h v)) / 2h``:
-  two force evaluations per product, exact for every term (contact, tilted gravity included).
-* ``M`` is :func:`mdfilm.hessian.stiff_hessian` (an SPD approximation of the stiff terms'
-  Hessian plus a small shift), inverted approximately by one V-cycle of ``pyamg`` smoothed
-  aggregation with the rigid modes as near-null space (``preconditioner = "amg"``), or by
-  ``scipy.sparse.linalg.spilu`` (``"ilu"``); ``M`` also defines the trust-region norm.
+* ``H v`` by finite differences of that force function, exact for every term (contact,
+  tilted gravity included): forward from the current force, ``-(F(x + h v) - F(x)) / h``,
+  one evaluation per product (``fd = "forward"``, the default), or central, two.
+* The preconditioner (:class:`mdfilm.precondition.StiffPreconditioner`) approximately
+  inverts ``M``, :func:`mdfilm.hessian.stiff_hessian` (an SPD approximation of the stiff
+  terms' Hessian plus a small shift), by one V-cycle of ``pyamg`` smoothed aggregation with
+  the rigid modes as near-null space (``preconditioner = "amg"``), or by
+  ``scipy.sparse.linalg.spilu`` (``"ilu"``). It is rebuilt at each depth's start and after
+  ``rebuild_every`` trial steps (``reuse_precond``: kept across depths instead). The
+  trust-region norm ``W`` is ``M`` (``tr_norm = "M"``) or the preconditioner's own
+  (``"cg"``, carried by the CG recurrences: no matrix products).
+* Not default, measured (issue #13): ``reuse_precond`` with ``rebuild_every = 20`` cut the
+  builds 5x on the quickstart (109 -> 21) for ~15 % more V-cycles, and ``tr_norm = "cg"`` /
+  ``max_coarse = 2500`` save the M products / a few CG iterations; but on the tiny test
+  film's folded last depth each moved Newton to another fold state, 0.56-0.97 % from FIRE's
+  force (the defaults: 0.28 %), past the 0.5 % the issue requires.
+
+Wall time (issue #13, measured with ``scripts/newton_profile.py``): at ~5e3 particles a force
+evaluation costs ~0.2 ms, a V-cycle ~30-40 of them and a build ~600; the V-cycles are more
+than half of the solver's time, the builds a quarter, the force evaluations under 10 %.
 
 Convergence is judged exactly as FIRE judges it: the largest per-particle force below
 ``ftol`` and the protocol's ``extra_stop`` (the Archimedes residual). ``n_iter`` of the
-result counts force evaluations (the initial one, every trial step and both evaluations of
+result counts force evaluations (the initial one, every trial step and the evaluations of
 every Hessian-vector product), the meaning FIRE's iteration count has (one evaluation each).
 """
 from __future__ import annotations
@@ -63,6 +77,22 @@ class _State:
     n_reject: int = 0    #: consecutive rejections
 
 
+def _project(system, v3: np.ndarray) -> None:
+    """Remove the sheet's and the bath's mean in-plane part of ``v3`` ((N, 3), in place), as
+    the force function does (the whole system's when there is only one group)."""
+    n_sheet = int(system.is_sheet.sum())
+    if 0 < n_sheet < len(v3):
+        system.remove_sheet_and_bath_mean_xy(v3)
+    else:
+        system.remove_mean_xy(v3)
+
+
+def _boundary(zz: float, zd: float, dd: float, delta: float) -> float:
+    """tau >= 0 with ||z + tau d|| = delta, from ``z.Wz``, ``z.Wd``, ``d.Wd``."""
+    disc = max(zd * zd - dd * (zz - delta * delta), 0.0)
+    return (-zd + np.sqrt(disc)) / dd
+
+
 def _fmax(f: np.ndarray) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", f, f).max()))
 
@@ -84,6 +114,14 @@ class NewtonTR:
     max_evals : int
         Force-evaluation budget per :meth:`minimize` call; beyond it the call fails.
     preconditioner : "amg" | "ilu"
+    fd : "forward" | "central"
+        Finite differences of the Hessian-vector products (1 or 2 evaluations each).
+    rebuild_every, reuse_precond, max_coarse, cycle
+        The preconditioner's rebuild interval (trial steps), whether it is kept from one
+        :meth:`minimize` call to the next, the coarsest level's size and the V-cycle
+        (:class:`~mdfilm.precondition.StiffPreconditioner`).
+    tr_norm : "cg" | "M"
+        The trust-region norm: the preconditioner's own (no matrix products) or ``M``.
     max_move : float
         Largest displacement of any particle in one step (``a``): a step is scaled down to
         it (the contact barrier of a fold is finite; a long step could carry two layers
@@ -92,7 +130,8 @@ class NewtonTR:
 
     def __init__(self, force_fn, system, pos, ftol=1e-5, max_evals=200_000, extra_stop=None,
                  preconditioner="amg", max_move=0.2, shift=None, fd_step=1e-6,
-                 max_cg=300, rebuild_every=5, forcing=0.1, reuse_precond=False):
+                 max_cg=300, rebuild_every=5, forcing=0.1, reuse_precond=False,
+                 fd="forward", max_coarse=500, cycle="own", tr_norm="M"):
         self.force_fn = force_fn
         self.system = system
         self.pos = pos
@@ -107,8 +146,16 @@ class NewtonTR:
         # the shift keeps M definite (the free in-plane translations of a periodic bath);
         # small against every stiffness the film has, so low modes stay well preconditioned
         shift = 1e-2 * k_liq if shift is None else float(shift)
-        self.pc = StiffPreconditioner(system, preconditioner, shift, rebuild_every)
+        self.pc = StiffPreconditioner(system, preconditioner, shift, rebuild_every,
+                                      max_coarse=max_coarse, cycle=cycle)
         self.fd_step = float(fd_step)
+        if fd not in ("central", "forward"):
+            raise ValueError(f"fd must be 'central' or 'forward', not {fd!r}")
+        self.fd = fd
+        #: the trust-region norm: "M" (the stiff Hessian) or "cg" (the preconditioner's own)
+        if tr_norm not in ("cg", "M"):
+            raise ValueError(f"tr_norm must be 'cg' or 'M', not {tr_norm!r}")
+        self.tr_norm = tr_norm
         self.max_cg = int(max_cg)
         #: inexact Newton: CG stops when the largest residual is this fraction of the force
         self.forcing = float(forcing)
@@ -119,31 +166,24 @@ class NewtonTR:
         #: per step ``(why, H.v so far, rho, scale, largest move, delta, fmax)`` when a list
         self.trace = None
         self.total_iter = 0
-        n = len(pos)
         self.f = np.zeros_like(pos)
         self._fa = np.zeros_like(pos)
         self._fb = np.zeros_like(pos)
         self._xp = np.zeros_like(pos)
-        self._n = n
 
     # ------------------------------------------------------------------ pieces
     def _precond(self, r: np.ndarray) -> np.ndarray:
         """``P M^-1 r`` (flat (3N,)); P removes the groups' mean in-plane part, as the force
         function does, so the direction stays in the constrained subspace."""
         y = self.pc.apply(r)
-        self._project(y)
+        _project(self.system, y)
         return y.reshape(-1)
 
-    def _project(self, v3: np.ndarray) -> None:
-        sysm = self.system
-        n_sheet = int(sysm.is_sheet.sum())
-        if 0 < n_sheet < len(v3):
-            sysm.remove_sheet_and_bath_mean_xy(v3)
-        else:
-            sysm.remove_mean_xy(v3)
-
     def _hvp(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:
-        """``H d`` (flat) by central differences of the force function: 2 evaluations."""
+        """``H d`` (flat (3N,)) by finite differences of the force function along ``d``
+        scaled so that the largest particle moves ``fd_step`` (a): central (2 evaluations,
+        error O(h^2)) or forward from the force at ``x`` itself (``self.f``, always the
+        current iterate's: 1 evaluation, error O(h))."""
         d3 = d.reshape(-1, 3)
         dmax = float(np.sqrt(np.einsum("ij,ij->i", d3, d3).max()))
         if dmax == 0.0:
@@ -152,54 +192,71 @@ class NewtonTR:
         xp = self._xp
         np.add(x, h * d3, out=xp)
         self.force_fn(xp, self._fa)
+        self._n_hvp += 1
+        self._stale = True
+        if self.fd == "forward":
+            self._evals += 1
+            return ((self.f - self._fa) / h).reshape(-1)
         np.subtract(x, h * d3, out=xp)
         self.force_fn(xp, self._fb)
         self._evals += 2
-        self._n_hvp += 1
-        self._stale = True
         return ((self._fb - self._fa) / (2.0 * h)).reshape(-1)
 
-    def _mnorm2(self, a, b):
-        return self.pc.mnorm2(a, b)
-
-    def _boundary(self, z, d, delta):
-        """tau >= 0 with ||z + tau d||_M = delta."""
-        zz, zd, dd = self._mnorm2(z, z), self._mnorm2(z, d), self._mnorm2(d, d)
-        disc = max(zd * zd - dd * (zz - delta * delta), 0.0)
-        return (-zd + np.sqrt(disc)) / dd
+    def _norms(self, z, d, nrm):
+        """``(z.Wz, z.Wd, d.Wd)`` in the trust-region norm W: the stiff Hessian M
+        (``tr_norm = "M"``, three sparse products) or the preconditioner's own ``P^-1``
+        (``"cg"``: ``nrm``, the values the CG recurrences carry, no products)."""
+        if self.tr_norm == "cg":
+            return nrm
+        mn = self.pc.mnorm2
+        return mn(z, z), mn(z, d), mn(d, d)
 
     def _steihaug(self, x, g, delta, rtol):
-        """Approximate minimiser of the model in the M-ball; returns (p, Hp, why)."""
+        """Approximate minimiser of the model in the ball; returns (p, Hp, why, ||p||^2).
+
+        The ``P^-1``-norm recurrences (Conn, Gould & Toint, Trust-Region Methods, 7.5.1):
+        with ``y = P r`` and CG's orthogonality ``z_k . r_k = 0``, ``d_0.Wd_0 = r.y``,
+        ``z.Wz += 2 alpha z.Wd + alpha^2 d.Wd``, ``z.Wd <- beta (z.Wd + alpha d.Wd)``,
+        ``d.Wd <- r.y + beta^2 d.Wd``."""
         z = np.zeros_like(g)
         Hz = np.zeros_like(g)
         r = g.copy()
         y = self._precond(r)
         d = -y
         ry = float(r @ y)
+        nrm = (0.0, 0.0, ry)  # z.Wz, z.Wd, d.Wd
         for _ in range(self.max_cg):
-            if self._evals + 2 > self.max_evals:
-                return z, Hz, "budget"
+            if self._evals + (1 if self.fd == "forward" else 2) > self.max_evals:
+                return z, Hz, "budget", self._norms(z, z, nrm)[0]
             Hd = self._hvp(x, d)
             kappa = float(d @ Hd)
             if kappa <= 0.0:
-                tau = self._boundary(z, d, delta)
-                return z + tau * d, Hz + tau * Hd, "negative curvature"
+                tau = _boundary(*self._norms(z, d, nrm), delta)
+                return z + tau * d, Hz + tau * Hd, "negative curvature", delta * delta
             alpha = ry / kappa
             zn = z + alpha * d
-            if self._mnorm2(zn, zn) >= delta * delta:
-                tau = self._boundary(z, d, delta)
-                return z + tau * d, Hz + tau * Hd, "boundary"
+            zz, zd, dd = nrm
+            if self.tr_norm == "cg":
+                zzn = zz + 2.0 * alpha * zd + alpha * alpha * dd
+            else:
+                zzn = self.pc.mnorm2(zn, zn)
+            if zzn >= delta * delta:
+                tau = _boundary(*self._norms(z, d, nrm), delta)
+                return z + tau * d, Hz + tau * Hd, "boundary", delta * delta
             z = zn
             Hz += alpha * Hd
             r += alpha * Hd
             r3 = r.reshape(-1, 3)
             if float(np.sqrt(np.einsum("ij,ij->i", r3, r3).max())) <= rtol:
-                return z, Hz, "converged"
+                return z, Hz, "converged", zzn
             y = self._precond(r)
             ryn = float(r @ y)
-            d = -y + (ryn / ry) * d
+            beta = ryn / ry
+            d = -y + beta * d
+            # (carried in both modes, used in "cg" only)
+            nrm = (zzn, beta * (zd + alpha * dd), ryn + beta * beta * dd)
             ry = ryn
-        return z, Hz, "cg cap"
+        return z, Hz, "cg cap", self._norms(z, z, nrm)[0]
 
     # ------------------------------------------------------------------ driver
     def _done(self, x, f, fmax: float) -> bool:
@@ -214,14 +271,10 @@ class NewtonTR:
         return self.extra_stop is None or self.extra_stop()
 
     def minimize(self, max_evals: int | None = None) -> NewtonResult:
-        budget = self.max_evals if max_evals is None else int(max_evals)
-        self.max_evals_call = budget
-        x = self.pos
-        f = self.f
-        self._evals = 0
-        self._n_hvp = 0
+        """Relax ``pos`` in place; ``max_evals``: this call's budget (default the solver's)."""
         saved_max = self.max_evals
-        self.max_evals = budget
+        self.max_evals = self.max_evals if max_evals is None else int(max_evals)
+        self._evals = self._n_hvp = 0
         if not self.reuse_precond:
             self.pc.discard()
         self._pc0 = (self.pc.n_builds, self.pc.t_builds)  # this call's builds: the difference
@@ -229,7 +282,7 @@ class NewtonTR:
             with threadpool_limits(1, "blas"):
                 # BLAS threads spinning against numba's on a shared machine made the vector
                 # operations of the AMG cycle 5x slower (measured); they are tiny here anyway
-                return self._minimize(x, f)
+                return self._minimize(self.pos, self.f)
         finally:
             self.max_evals = saved_max
             self.total_iter += self._evals
@@ -253,10 +306,10 @@ class NewtonTR:
             g = -f.reshape(-1)
             if st.it == 0 and st.n_reject == 0:
                 self._initial_radius(g)
-            p, Hp, why = self._steihaug(x, g, self.delta, self._rtol(st.fmax))
+            p, Hp, why, pn2 = self._steihaug(x, g, self.delta, self._rtol(st))
             if why == "budget":
                 return self._result(False, st, f"evaluation budget ({self.max_evals}) spent")
-            stop = self._take_step(x, f, g, p, Hp, why, st)
+            stop = self._take_step(x, f, g, p, Hp, why, pn2, st)
             if stop is not None:
                 return stop
 
@@ -277,17 +330,20 @@ class NewtonTR:
         y = self._precond(g)
         self.delta = 2.0 * np.sqrt(max(float(g @ y), 1e-300))
 
-    def _rtol(self, fmax: float) -> float:
-        """Inexact Newton: the linear residual (largest per particle, gamma a) tightens as the
-        force falls and ends a little below the tolerance so that an accepted step can
-        converge; when only the Archimedes residual is left, it goes further."""
-        if fmax < self.ftol:
-            return 0.1 * fmax
-        return max(self.forcing * fmax, 0.3 * self.ftol)
+    def _rtol(self, st) -> float:
+        """Inexact Newton: CG stops when the largest per-particle linear residual (gamma a)
+        is ``forcing`` times the force, never below a little under the tolerance (so that an
+        accepted step can converge); when only the Archimedes residual is left, further.
+        (Eisenstat-Walker's adaptive forcing was tried: 1.5x the Newton steps and builds
+        for the same V-cycles on the quickstart, not kept.)"""
+        if st.fmax < self.ftol:
+            return 0.1 * st.fmax
+        return max(self.forcing * st.fmax, 0.3 * self.ftol)
 
-    def _take_step(self, x, f, g, p, Hp, why, st) -> NewtonResult | None:
+    def _take_step(self, x, f, g, p, Hp, why, pn2, st) -> NewtonResult | None:
         """Try ``x + s p`` (``s`` caps the largest move at ``max_move``), update the radius,
-        accept or reject; a result when the trust region collapsed."""
+        accept or reject; a result when the trust region collapsed. ``pn2``: ``||p||^2`` in
+        the trust-region norm."""
         p3 = p.reshape(-1, 3)
         pmax = float(np.sqrt(np.einsum("ij,ij->i", p3, p3).max()))
         s = self.max_move / pmax if pmax > self.max_move else 1.0
@@ -308,7 +364,7 @@ class NewtonTR:
         if abs(pred) < 1e-9 * (abs(st.energy) + 1.0):
             ared = 0.5 * s * float((f.reshape(-1) + st.f_try.reshape(-1)) @ p)
         rho = ared / pred if np.isfinite(e_try) else -np.inf
-        self._update_radius(rho, s * np.sqrt(max(self._mnorm2(p, p), 0.0)), why)
+        self._update_radius(rho, s * np.sqrt(max(pn2, 0.0)), why)
         if self.trace is not None:
             self.trace.append((why, self._n_hvp, rho, s, s * pmax, self.delta, st.fmax))
         if rho > 1e-4:

@@ -40,12 +40,15 @@ class Phases:
     def __init__(self):
         self.t: dict[str, float] = {}
         self.n: dict[str, int] = {}
+        #: process CPU time [s] per phase: what a loaded machine inflates least
+        self.cpu: dict[str, float] = {}
         self.in_hvp = False
         #: the Newton steps' trace (NewtonTR.trace entries) of the whole run
         self.trace: list = []
 
-    def add(self, name: str, dt: float) -> None:
+    def add(self, name: str, dt: float, dcpu: float = 0.0) -> None:
         self.t[name] = self.t.get(name, 0.0) + dt
+        self.cpu[name] = self.cpu.get(name, 0.0) + dcpu
         self.n[name] = self.n.get(name, 0) + 1
 
     def wrap(self, obj, attr: str, name: str, flag: str | None = None) -> None:
@@ -54,30 +57,31 @@ class Phases:
         def timed(*a, **k):
             if flag:
                 setattr(self, flag, True)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             try:
                 return fn(*a, **k)
             finally:
-                self.add(name, time.perf_counter() - t0)
+                self.add(name, time.perf_counter() - t0, time.process_time() - c0)
                 if flag:
                     setattr(self, flag, False)
         setattr(obj, attr, timed)
 
 
-def instrument(sim: Simulation, ph: Phases) -> None:
+def instrument(sim: Simulation, ph: Phases, settings: dict | None = None) -> None:
     """Wrap the simulation's force function and the Newton solver's pieces (class level)."""
     forces = sim.forces
 
     def timed_forces(pos, out):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         e = forces(pos, out)
-        ph.add("forces_hvp" if ph.in_hvp else "forces_other", time.perf_counter() - t0)
+        ph.add("forces_hvp" if ph.in_hvp else "forces_other", time.perf_counter() - t0,
+               time.process_time() - c0)
         return e
     sim.forces = timed_forces
     ph.wrap(nw.NewtonTR, "_hvp", "hvp", flag="in_hvp")
     ph.wrap(StiffPreconditioner, "build", "pc_build")
     ph.wrap(nw.NewtonTR, "_precond", "pc_apply")
-    ph.wrap(nw.NewtonTR, "_mnorm2", "mnorm")
+    ph.wrap(StiffPreconditioner, "mnorm2", "mnorm")
     ph.wrap(nw.NewtonTR, "_steihaug", "steihaug")
     ph.wrap(nw.NewtonTR, "minimize", "newton")
     ph.wrap(pr.QuasiStatic, "predict", "predict")
@@ -86,10 +90,20 @@ def instrument(sim: Simulation, ph: Phases) -> None:
     def traced_init(self, *a, **k):
         init(self, *a, **k)
         self.trace = ph.trace
+        for key, v in (settings or {}).items():  # "pc.rebuild_every" -> self.pc.rebuild_every
+            obj, _, name = key.rpartition(".")
+            target = getattr(self, obj) if obj else self
+            cur = getattr(target, name)
+            try:
+                v = bool(int(v)) if isinstance(cur, bool) else type(cur)(v)
+            except ValueError:
+                pass  # a string option ("ew", "forward")
+            setattr(target, name, v)
     nw.NewtonTR.__init__ = traced_init
 
 
-def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) -> dict:
+def run(path: str, solver: str, n_depths: int | None, stop_after: int | None,
+        settings: dict | None = None) -> dict:
     d = tomllib.loads(Path(path).read_text())
     d.setdefault("protocol", {})["solver"] = solver
     if n_depths:
@@ -97,7 +111,7 @@ def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) ->
     d.setdefault("run", {})["threads"] = 1
     sim = Simulation(Scene.from_config(parse_config(d)), log=lambda m: None)
     ph = Phases()
-    instrument(sim, ph)
+    instrument(sim, ph, settings)
     if solver == "newton":
         orig = nw.NewtonRelax.minimize
 
@@ -105,11 +119,11 @@ def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) ->
             fire_min = self.fire.minimize
 
             def timed_fire():
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     return fire_min()
                 finally:
-                    ph.add("fallback", time.perf_counter() - t0)
+                    ph.add("fallback", time.perf_counter() - t0, time.process_time() - c0)
             self.fire.minimize = timed_fire
             try:
                 return orig(self)
@@ -122,9 +136,10 @@ def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) ->
             "n_iter": int(sim.step)}
     ph.t.clear()
     ph.n.clear()
+    ph.cpu.clear()
     rows = []
     t_last = [time.perf_counter()]
-    t0 = t_last[0]
+    t0, c0 = t_last[0], time.process_time()
 
     def on_record(_s, rec):
         now = time.perf_counter()
@@ -134,9 +149,9 @@ def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) ->
         print(f"{solver} depth {rec.depth:.4f} F {rec.force:.6g} evals {rec.n_iter} "
               f"{rows[-1]['wall']:.2f} s", flush=True)
     sim.run(on_record=on_record, stop_after=stop_after)
-    ph.add("total", time.perf_counter() - t0)
+    ph.add("total", time.perf_counter() - t0, time.process_time() - c0)
     return {"solver": solver, "config": path, "n": int(sim.system.n), "rows": rows,
-            "phases_s": ph.t, "phase_calls": ph.n, "load": os.getloadavg(), "flat": flat,
+            "settings": settings, "phases_s": ph.t, "phases_cpu_s": ph.cpu, "phase_calls": ph.n, "load": os.getloadavg(), "flat": flat,
             "trace": [list(map(lambda v: v if isinstance(v, str) else float(v), e))
                       for e in ph.trace]}
 
@@ -144,7 +159,7 @@ def run(path: str, solver: str, n_depths: int | None, stop_after: int | None) ->
 def report(r: dict) -> str:
     t = r["phases_s"]
     tot = t["total"]
-    out = [f"{r['solver']}: N={r['n']}, {len(r['rows'])} depths, total {tot:.1f} s, "
+    out = [f"{r['solver']} {r.get('settings') or ''}: N={r['n']}, {len(r['rows'])} depths, total {tot:.1f} s, "
            f"evals {sum(x['n_iter'] for x in r['rows'])}, load {r['load']}"]
     why: dict[str, list] = {}
     last = 0
@@ -157,9 +172,11 @@ def report(r: dict) -> str:
     f = r["flat"]
     out.append(f"  flat relaxation (not in total): {f['wall']:.1f} s, {f['n_iter']} evals, "
                + ", ".join(f"{k} {v:.1f} s" for k, v in f["phases_s"].items()))
+    c = r["phases_cpu_s"]
+    out.append(f"  {'phase':13s} {'wall':>9s}    {'wall%':>5s}  {'cpu':>9s}    {'cpu%':>5s}")
     for k in sorted(t, key=t.get, reverse=True):
-        out.append(f"  {k:13s} {t[k]:9.2f} s  {100 * t[k] / tot:5.1f} %  "
-                   f"({r['phase_calls'][k]} calls)")
+        out.append(f"  {k:13s} {t[k]:9.2f} s  {100 * t[k] / tot:5.1f} %  {c[k]:9.2f} s  "
+                   f"{100 * c[k] / c['total']:5.1f} %  ({r['phase_calls'][k]} calls)")
     return "\n".join(out)
 
 
@@ -170,8 +187,12 @@ def main(argv=None) -> int:
     ap.add_argument("--n-depths", type=int, default=None)
     ap.add_argument("--stop-after", type=int, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="NewtonTR attributes after construction, e.g. reuse_precond=1 "
+                         "pc.rebuild_every=20 forcing=0.3")
     a = ap.parse_args(argv)
-    r = run(a.config, a.solver, a.n_depths, a.stop_after)
+    settings = dict(kv.split("=", 1) for kv in a.set)
+    r = run(a.config, a.solver, a.n_depths, a.stop_after, settings)
     print(report(r), flush=True)
     if a.json:
         Path(a.json).write_text(json.dumps(r, indent=1))

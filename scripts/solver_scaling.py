@@ -88,6 +88,9 @@ def run_one(d: dict, solver: str, log=print) -> dict:
             "force": [r.force for r in recs], "n_iter": [int(r.n_iter) for r in recs],
             "wall": walls, "converged": [bool(r.converged) for r in recs],
             "flat_wall": t_flat, "fallbacks": sum("falling back" in m for m in lines),
+            # the 1/5/15-minute load averages at the end: wall times are comparable only at
+            # equal load (evaluation counts are not affected)
+            "load": list(os.getloadavg()),
             "lcurv_a": scene.config.curvature_length / scene.units.length,
             "log": [m for m in lines if m.startswith(("newton", "fire fallback"))]}
 
@@ -98,7 +101,7 @@ def summarise(runs: dict) -> dict:
         out[s] = {"n": r["n"], "evals_total": int(sum(r["n_iter"])),
                   "evals_median": float(np.median(r["n_iter"])),
                   "wall_total": float(sum(r["wall"])), "fallbacks": r["fallbacks"],
-                  "all_converged": all(r["converged"])}
+                  "all_converged": all(r["converged"]), "load": r.get("load")}
     if "fire" in runs and "newton" in runs:
         f, n = np.array(runs["fire"]["force"]), np.array(runs["newton"]["force"])
         out["max_rel_force_diff"] = float(np.max(np.abs(n / f - 1.0)))
@@ -110,7 +113,7 @@ def summarise(runs: dict) -> dict:
 def markdown(results: list) -> str:
     rows = ["| l_c/a | gamma/Y | N | FIRE evals/depth (median) | Newton evals/depth (median) | "
             "evals FIRE/Newton (total) | wall FIRE [s] | wall Newton [s] | wall ratio | "
-            "max abs(dF/F) | Newton fallbacks |", "|" + "---|" * 11]
+            "max abs(dF/F) | Newton fallbacks | load (1 min) FIRE / Newton |", "|" + "---|" * 12]
     for r in results:
         s = r["summary"]
         fi, ne = s.get("fire", {}), s.get("newton", {})
@@ -122,7 +125,9 @@ def markdown(results: list) -> str:
                     f"{ne.get('wall_total', float('nan')):.1f} | "
                     f"{s.get('wall_ratio', float('nan')):.2f} | "
                     f"{s.get('max_rel_force_diff', float('nan')):.2e} | "
-                    f"{ne.get('fallbacks', '-')} |")
+                    f"{ne.get('fallbacks', '-')} | "
+                    f"{(fi.get('load') or [float('nan')])[0]:.1f} / "
+                    f"{(ne.get('load') or [float('nan')])[0]:.1f} |")
     # growth of the per-depth evaluations from the smallest to each N, per solver
     base = results[0]["summary"] if results else {}
     rows.append("")

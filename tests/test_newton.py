@@ -101,3 +101,47 @@ def test_newton_force_curve_equals_fire_within_half_a_percent():
     assert not any("falling back" in m for m in log_n), [m for m in log_n if "falling" in m]
     # fewer force evaluations (counted honestly: 2 per Hessian-vector product)
     assert n_n.sum() < n_f.sum()
+
+
+def test_forward_difference_hvp_equals_central_at_half_the_evaluations():
+    # H d one-sided from the force at x (1 evaluation) against the central difference (2).
+    # Forward's error is O(h |E'''|) ~ h / a = 1e-6 relative for bonds and hinges (their
+    # third derivative over the second is ~ 1 / length); 1e-4 of the largest |H d| leaves
+    # room for the stiffest hinges and still fails for a wrong sign, scale or base force
+    # (errors of order 1). At an indented, relaxed state of the tiny scene.
+    from mdfilm.newton import NewtonTR
+
+    sim = Simulation(_scene(solver="newton"), log=lambda m: None)
+    sim.run(stop_after=2)
+    x = sim.system.pos
+    rng = np.random.default_rng(3)
+    out = {}
+    for fd in ("central", "forward"):
+        tr = NewtonTR(sim.forces, sim.system, x, fd=fd)
+        tr.force_fn(x, tr.f)
+        tr._evals = tr._n_hvp = 0
+        d = rng.standard_normal(x.shape)
+        sim.system.remove_sheet_and_bath_mean_xy(d)
+        rng = np.random.default_rng(3)  # the same directions for both
+        out[fd] = (tr._hvp(x, d.reshape(-1)), tr._evals)
+    (hc, nc), (hf, nf) = out["central"], out["forward"]
+    assert (nc, nf) == (2, 1)
+    assert np.abs(hf - hc).max() <= 1e-4 * np.abs(hc).max()
+
+
+def test_own_vcycle_is_pyamgs_vcycle():
+    # StiffPreconditioner(cycle="own") runs pyamg's V-cycle on pyamg's hierarchy without the
+    # residual norms pyamg's solve() adds: the same operations in the same order, so equal
+    # to rounding (measured: bitwise; 1e-12 relative allows a different summation order).
+    from mdfilm.precondition import StiffPreconditioner
+
+    sim = Simulation(_scene(), log=lambda m: None)
+    sim.relax_flat()
+    for max_coarse in (500, 50):  # two levels and more than two on the tiny scene
+        pc = StiffPreconditioner(sim.system, shift=1e-3, max_coarse=max_coarse, cycle="own")
+        pc.build(sim.system.pos)
+        b = np.random.default_rng(0).standard_normal(3 * sim.system.n)
+        ref = pc._ml.aspreconditioner(cycle="V").matvec(b)
+        own = pc.apply(b).reshape(-1)
+        assert np.abs(own - ref).max() <= 1e-12 * np.abs(ref).max()
+        assert len(pc._ml.levels) >= 2
