@@ -14,6 +14,9 @@ contact pair's normal stiffness as estimates: a preconditioner only has to be cl
 without blocks raises instead of being skipped. Non-convex parts (compressed bonds' negative
 transverse stiffness) are clipped at zero, so ``P_i`` is symmetric positive definite. Storage
 ``(N, 6)``: the inverse blocks in the order xx, yy, zz, xy, xz, yz.
+
+:class:`StiffPreconditioner` is the Newton solver's (:mod:`mdfilm.newton`): the sparse stiff
+Hessian and an algebraic-multigrid V-cycle on it.
 """
 from __future__ import annotations
 
@@ -77,3 +80,107 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
     _invert(H, lam)
     return H
+
+
+class StiffPreconditioner:
+    """The Newton solver's preconditioner: ``M = H_stiff + shift I`` (3N x 3N,
+    :func:`mdfilm.hessian.stiff_hessian`) and an approximate inverse of it.
+
+    ``kind = "amg"``: one V-cycle of ``pyamg`` smoothed aggregation with the rigid modes as
+    near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``.
+    ``M`` can also define the trust-region norm (:meth:`mnorm2`), so the two change together.
+    (``"ilu"`` at ``drop_tol = 1e-4``: CG on the quickstart's M did not converge in 5000
+    iterations, measured; AMG took 9-14.)
+
+    :meth:`build` at positions ``x`` ((N, 3), a); :attr:`stale` once ``rebuild_every`` trial
+    steps were taken with it (the caller counts them in :attr:`age`). ``n_builds`` and
+    ``t_builds`` [s] count the builds.
+    """
+
+    def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5,
+                 max_coarse: int = 500, cycle: str = "own"):
+        if kind not in ("amg", "ilu"):
+            raise ValueError(f"unknown preconditioner {kind!r}")
+        if cycle not in ("own", "pyamg"):
+            raise ValueError(f"unknown cycle {cycle!r}")
+        self.system = system
+        self.kind = kind
+        self.shift = float(shift)
+        self.rebuild_every = int(rebuild_every)
+        #: the hierarchy stops coarsening at this many unknowns (then a sparse LU). 2500 (two
+        #: levels at 5e3 particles) took 9 CG iterations on the quickstart's M (rtol 1e-6)
+        #: against 14 with 500, for a similar cycle, but moved a fold state (see newton.py)
+        self.max_coarse = int(max_coarse)
+        #: "pyamg": ``aspreconditioner().matvec``; "own": :meth:`_vcycle`, the same V-cycle
+        #: (bitwise) without the residual norms and checks pyamg's ``solve`` adds around it:
+        #: 0.82x its CPU time (median of 15 interleaved rounds, quickstart and a 5e3 scene)
+        self.cycle = cycle
+        self._ml = None
+        self.M = None
+        self._apply = None
+        self.age = 0
+        self.n_builds = 0
+        self.t_builds = 0.0
+
+    @property
+    def built(self) -> bool:
+        return self._apply is not None
+
+    @property
+    def stale(self) -> bool:
+        return self._apply is None or self.age >= self.rebuild_every
+
+    def discard(self) -> None:
+        self._apply = None
+        self.M = None
+
+    def build(self, x: np.ndarray) -> None:
+        import time
+
+        from .hessian import rigid_modes, stiff_hessian
+
+        t0 = time.perf_counter()
+        M = stiff_hessian(self.system, x, shift=self.shift)
+        if self.kind == "amg":
+            import pyamg
+
+            # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
+            # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
+            ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
+                                                   max_coarse=self.max_coarse,
+                                                   coarse_solver="splu")
+            self._ml = ml
+            self._apply = self._vcycle if self.cycle == "own" else \
+                ml.aspreconditioner(cycle="V").matvec
+        else:
+            import scipy.sparse.linalg as spla
+
+            self._apply = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10).solve
+        self.M = M
+        self.age = 0
+        self.n_builds += 1
+        self.t_builds += time.perf_counter() - t0
+
+    def _vcycle(self, b: np.ndarray, lvl: int = 0) -> np.ndarray:
+        """One V-cycle from a zero guess on ``levels[lvl]`` (what pyamg's ``__solve`` does:
+        presmooth, coarse-grid correction, postsmooth; sparse LU on the coarsest level)."""
+        levels = self._ml.levels
+        L = levels[lvl]
+        x = np.zeros_like(b)
+        L.presmoother(L.A, x, b)
+        coarse_b = L.R @ (b - L.A @ x)
+        if lvl == len(levels) - 2:
+            coarse_x = self._ml.coarse_solver(levels[-1].A, coarse_b)
+        else:
+            coarse_x = self._vcycle(coarse_b, lvl + 1)
+        x += L.P @ coarse_x
+        L.postsmoother(L.A, x, b)
+        return x
+
+    def apply(self, r: np.ndarray) -> np.ndarray:
+        """``M^-1 r`` approximately; ``r`` flat (3N,), returns (N, 3) float64."""
+        return np.asarray(self._apply(r), dtype=np.float64).reshape(-1, 3)
+
+    def mnorm2(self, a: np.ndarray, b: np.ndarray) -> float:
+        """``a . M b`` for flat (3N,) vectors."""
+        return float(a @ (self.M @ b))
