@@ -104,13 +104,16 @@ def _one_triangle(e1, e2, angle=0.4):
     ("large taut", 0.3, 0.5),
     ("large wrinkled", 0.3, -1.2),
     ("slack", -1e-2, 1.5),  # both compressive
+    # isotropic compression (e1 = e2 < 0): slack, and the one strain where the branch-free
+    # kernel's unused wrinkled quotient Y e1/(e1 - e2) would divide by zero
+    ("slack, isotropic", -1e-2, 1.0),
 ])
 def test_tension_field_forces_near_the_regime_boundaries(where, e1, ratio):
     pos, tf, system = _one_triangle(e1, ratio * e1)
     got1, got2 = _principal_strains(tf, pos, system.box)
     assert got1[0] == pytest.approx(max(e1, ratio * e1), abs=1e-12)
     f, fd, err = _fd(system, pos, [tf])
-    if where == "slack":
+    if where.startswith("slack"):
         assert np.abs(f).max() == 0.0 and system.energy_of(pos, [tf]) == 0.0
         return
     assert err <= TOL, f"{where}: FD error {err:.2e}"

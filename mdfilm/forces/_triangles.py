@@ -1,10 +1,30 @@
-"""Numba helpers shared by the triangle terms (:mod:`.area_liquid`, :mod:`.tension_field`)."""
+"""Numba helpers shared by the triangle terms (:mod:`.area_liquid`, :mod:`.tension_field`).
+
+The blocked triangle loop. A triangle's force formula is some 90 floating-point operations on
+six numbers (its two edge vectors), so a loop that gathers, computes and scatters one triangle
+at a time is bound by that scalar arithmetic. The kernels instead take the triangles
+``BLOCK`` at a time, in three passes over the block:
+
+1. :func:`gather_edges`: the edge vectors ``r_1 - r_0, r_2 - r_0`` of each triangle into the
+   columns of ``G`` (6, BLOCK);
+2. the term's element formula, column by column, ``G`` -> ``F`` (6, BLOCK) (the forces on
+   vertices 1 and 2): no indirect access, so LLVM vectorises it (SIMD across triangles);
+3. :func:`scatter_block`: ``F`` into the chunk's force buffer, minus their sum on vertex 0,
+   and the virial when asked.
+
+Each chunk allocates its ``G`` and ``F`` once per call (:func:`block_buffers`); they stay in L1.
+Results equal the one-at-a-time loop's to rounding (the energy's summation order differs).
+"""
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
-from ._kernels import min_image
+from ._kernels import add_virial, min_image
+
+#: Triangles per block: ``G`` and ``F`` of one block are 2 x 6 KiB (measured: 32-256 alike;
+#: 128 is 4 % faster than 64 at 10^5 particles)
+BLOCK = 128
 
 
 @nb.njit(inline="always", cache=True)
@@ -29,3 +49,62 @@ def unit_normal(ax, ay, az, bx, by, bz):
     mx, my, mz = cross(ax, ay, az, bx, by, bz)
     mm = np.sqrt(mx * mx + my * my + mz * mz)
     return mx / mm, my / mm, mz / mm, mm
+
+
+@nb.njit(inline="always", cache=True)
+def times_2x2(ux, uy, uz, vx, vy, vz, m00, m01, m10, m11):
+    """The 3x2 matrix with columns ``u, v`` times ``[[m00, m01], [m10, m11]]``: its two columns
+    ``u m00 + v m10`` and ``u m01 + v m11`` as six floats."""
+    return (ux * m00 + vx * m10, uy * m00 + vy * m10, uz * m00 + vz * m10,
+            ux * m01 + vx * m11, uy * m01 + vy * m11, uz * m01 + vz * m11)
+
+
+@nb.njit(inline="always", cache=True)
+def block_buffers():
+    """``(G, F)``: one chunk's scratch, (6, BLOCK) float64 each (uninitialised)."""
+    return np.empty((6, BLOCK)), np.empty((6, BLOCK))
+
+
+@nb.njit(inline="always", cache=True)
+def gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy):
+    """``G[:, j]`` = the edge vectors ``(r_1 - r_0, r_2 - r_0)`` of triangle ``t0 + j``, for
+    ``j < n`` (``a``)."""
+    for j in range(n):
+        t = t0 + j
+        ax, ay, az, bx, by, bz = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
+                                              Lx, Ly, iLx, iLy)
+        G[0, j] = ax
+        G[1, j] = ay
+        G[2, j] = az
+        G[3, j] = bx
+        G[4, j] = by
+        G[5, j] = bz
+
+
+@nb.njit(inline="always", cache=True)
+def scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial):
+    """Add triangle ``t0 + j``'s forces (``j < n``) into chunk ``c``: ``F[0:3, j]`` on vertex 1,
+    ``F[3:6, j]`` on vertex 2, minus their sum on vertex 0 (an internal force). With
+    ``want_virial``: its virial ``(r_1 - r_0) f_1 + (r_2 - r_0) f_2`` (``G``), a third to each
+    vertex."""
+    third = 1.0 / 3.0
+    for j in range(n):
+        t = t0 + j
+        p0 = tris[t, 0]
+        p1 = tris[t, 1]
+        p2 = tris[t, 2]
+        f1x, f1y, f1z = F[0, j], F[1, j], F[2, j]
+        f2x, f2y, f2z = F[3, j], F[4, j], F[5, j]
+        fbuf[c, p0, 0] -= f1x + f2x
+        fbuf[c, p0, 1] -= f1y + f2y
+        fbuf[c, p0, 2] -= f1z + f2z
+        fbuf[c, p1, 0] += f1x
+        fbuf[c, p1, 1] += f1y
+        fbuf[c, p1, 2] += f1z
+        fbuf[c, p2, 0] += f2x
+        fbuf[c, p2, 1] += f2y
+        fbuf[c, p2, 2] += f2z
+        if want_virial:
+            for p in (p0, p1, p2):
+                add_virial(vbuf, c, p, third, G[0, j], G[1, j], G[2, j], f1x, f1y, f1z)
+                add_virial(vbuf, c, p, third, G[3, j], G[4, j], G[5, j], f2x, f2y, f2z)

@@ -45,8 +45,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds
-from ._triangles import cross, edge_vectors, unit_normal
+from ._kernels import chunk_bounds
+from ._triangles import (BLOCK, block_buffers, cross, edge_vectors, gather_edges,
+                         scatter_block, unit_normal)
 from .base import Decision, LammpsRefusal, Term, virial_args
 from ..units import SQRT3
 
@@ -58,79 +59,64 @@ EDGE_SHARE = SQRT3 / 12.0
 DEFAULT_REGULARIZATION = 0.01
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
+@nb.njit(inline="always", cache=True, fastmath=True)
+def _area_element(G, F, j, w, beta, k8):
+    """One triangle's ``w A + (kappa/8) S/|m| - beta |r_01|^2`` (gamma = 1; the constant
+    ``-kappa A_REF`` is left to the caller) from its edge vectors ``G[:, j]``: returns the
+    energy and writes the forces on vertices 1 and 2 into ``F[:, j]``."""
+    # e01 = a, e02 = b, e12 = c
+    ax, ay, az, bx, by, bz = G[0, j], G[1, j], G[2, j], G[3, j], G[4, j], G[5, j]
+    cx, cy, cz = bx - ax, by - ay, bz - az
+    # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
+    mx, my, mz = cross(ax, ay, az, bx, by, bz)
+    m2 = mx * mx + my * my + mz * mz
+    im = 1.0 / np.sqrt(m2)
+    a2 = ax * ax + ay * ay + az * az
+    S = a2 + bx * bx + by * by + bz * bz + cx * cx + cy * cy + cz * cz
+    # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
+    um = (0.5 * w - k8 * S * im * im) * im
+    qx, qy, qz = um * mx, um * my, um * mz
+    uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
+    # -beta |e01|^2, the sheet edge's third measured on the sheet edge 0-1: 2 beta e01 on 1
+    s = 2.0 * beta
+    # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
+    F[0, j] = s * ax - (by * qz - bz * qy + uS * (ax - cx))
+    F[1, j] = s * ay - (bz * qx - bx * qz + uS * (ay - cy))
+    F[2, j] = s * az - (bx * qy - by * qx + uS * (az - cz))
+    F[3, j] = -(qy * az - qz * ay + uS * (cx + bx))
+    F[4, j] = -(qz * ax - qx * az + uS * (cy + by))
+    F[5, j] = -(qx * ay - qy * ax + uS * (cz + bz))
+    return (0.5 * w * m2 + k8 * S) * im - beta * a2
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
 def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
                        want_virial):
     """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
-    (gamma = 1).
+    (gamma = 1), blocked (:mod:`._triangles`).
 
     ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
+    ``error_model="numpy"``: no ZeroDivisionError check in the SIMD loop (a degenerate
+    triangle gives inf, as before).
     """
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    third = 1.0 / 3.0
-    a_ref = np.sqrt(3.0) / 4.0
     k8 = kappa / 8.0
     for c in prange(nchunk):
         lo, hi = chunk_bounds(c, nchunk, nt)
+        G, F = block_buffers()
         e = 0.0
-        for t in range(lo, hi):
-            p0 = tris[t, 0]
-            p1 = tris[t, 1]
-            p2 = tris[t, 2]
-            # e01 = a, e02 = b, e12 = c
-            ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-            cx, cy, cz = bx - ax, by - ay, bz - az
-            # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
-            mx, my, mz = cross(ax, ay, az, bx, by, bz)
-            mm = np.sqrt(mx * mx + my * my + mz * mz)
-            im = 1.0 / mm
-            S = (ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy
-                 + cz * cz)
-            w = weight[t]
-            e += 0.5 * w * mm + k8 * S * im - kappa * a_ref
-            # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
-            um = (0.5 * w - k8 * S * im * im) * im
-            qx, qy, qz = um * mx, um * my, um * mz
-            uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
-            # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
-            f1x = -(by * qz - bz * qy + uS * (ax - cx))
-            f1y = -(bz * qx - bx * qz + uS * (ay - cy))
-            f1z = -(bx * qy - by * qx + uS * (az - cz))
-            f2x = -(qy * az - qz * ay + uS * (cx + bx))
-            f2y = -(qz * ax - qx * az + uS * (cy + by))
-            f2z = -(qx * ay - qy * ax + uS * (cz + bz))
-            f0x = -f1x - f2x
-            f0y = -f1y - f2y
-            f0z = -f1z - f2z
-            beta = edge_share[t]
-            if beta != 0.0:
-                # -beta |e01|^2: the sheet edge's third, measured on the sheet edge 0-1
-                e -= beta * (ax * ax + ay * ay + az * az)
-                s = 2.0 * beta
-                f1x += s * ax
-                f1y += s * ay
-                f1z += s * az
-                f0x -= s * ax
-                f0y -= s * ay
-                f0z -= s * az
-            fbuf[c, p0, 0] += f0x
-            fbuf[c, p0, 1] += f0y
-            fbuf[c, p0, 2] += f0z
-            fbuf[c, p1, 0] += f1x
-            fbuf[c, p1, 1] += f1y
-            fbuf[c, p1, 2] += f1z
-            fbuf[c, p2, 0] += f2x
-            fbuf[c, p2, 1] += f2y
-            fbuf[c, p2, 2] += f2z
-            if want_virial:
-                # internal: W = e01 f1 + e02 f2 (relative to vertex 0), a third to each vertex
-                for p in (p0, p1, p2):
-                    add_virial(vbuf, c, p, third, ax, ay, az, f1x, f1y, f1z)
-                    add_virial(vbuf, c, p, third, bx, by, bz, f2x, f2y, f2z)
-        ebuf[c] = e
+        for t0 in range(lo, hi, BLOCK):
+            n = min(BLOCK, hi - t0)
+            gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy)
+            w = weight[t0:t0 + n]  # views: no negative-index check in the SIMD loop
+            beta = edge_share[t0:t0 + n]
+            for j in range(n):  # SIMD across the block's triangles
+                e += _area_element(G, F, j, w[j], beta[j], k8)
+            scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial)
+        ebuf[c] = e - kappa * A_REF * (hi - lo)
 
 
 @nb.njit(cache=True)

@@ -29,8 +29,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds
-from ._triangles import edge_vectors, unit_normal
+from ._kernels import chunk_bounds
+from ._triangles import (BLOCK, block_buffers, edge_vectors, gather_edges, scatter_block,
+                         times_2x2, unit_normal)
 from .base import Decision, LammpsRefusal, Term, virial_args
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
@@ -39,81 +40,77 @@ NU = 1.0 / 3.0
 
 @nb.njit(inline="always", cache=True, fastmath=True)
 def _relaxed_stress(a, b, c, lam, mu, Y, nu):
-    """(W, S00, S01, S11) of the relaxed StVK energy for Green strain ``[[a, b], [b, c]]``."""
+    """(W, S00, S01, S11) of the relaxed StVK energy for Green strain ``[[a, b], [b, c]]``.
+
+    Branch-free (both candidates computed, then selected) so that the blocked kernel's loop
+    vectorises."""
     m = 0.5 * (a + c)
     h = 0.5 * (a - c)
     d = np.sqrt(h * h + b * b)
     e1 = m + d
     e2 = m - d
-    if e1 <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    if e2 >= -nu * e1:
-        tr = a + c
-        W = 0.5 * lam * tr * tr + mu * (a * a + 2.0 * b * b + c * c)
-        return W, lam * tr + 2.0 * mu * a, 2.0 * mu * b, lam * tr + 2.0 * mu * c
-    s = Y * e1 / (e1 - e2)  # Y e1 P1, P1 = (E - e2 I)/(e1 - e2)
-    return 0.5 * Y * e1 * e1, s * (a - e2), s * b, s * (c - e2)
+    taut = e2 >= -nu * e1
+    wrinkled = (e1 > 0.0) & (e2 < -nu * e1)
+    on = 1.0 if e1 > 0.0 else 0.0  # slack (e1 <= 0): no energy, no stress
+    tr = a + c
+    # wrinkled: Y e1 P1, P1 = (E - e2 I)/(e1 - e2), e1 - e2 > 0 there (e2 < -nu e1 < 0 < e1);
+    # elsewhere the unused quotient is kept finite (e1 = e2 < 0, isotropic compression, is
+    # neither taut nor wrinkled)
+    s = Y * e1 / (e1 - e2 if wrinkled else 1.0)
+    W = 0.5 * lam * tr * tr + mu * (a * a + 2.0 * b * b + c * c) if taut else 0.5 * Y * e1 * e1
+    s00 = lam * tr + 2.0 * mu * a if taut else s * (a - e2)
+    s01 = 2.0 * mu * b if taut else s * b
+    s11 = lam * tr + 2.0 * mu * c if taut else s * (c - e2)
+    return on * W, on * s00, on * s01, on * s11
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def tension_field_kernel(pos, box, tris, dinv, area0, lam, mu, Y, nu, fbuf, ebuf, vbuf,
-                         want_virial):
-    """Relaxed StVK per triangle; ``dinv`` (nt, 4) is ``D^-1`` row-major, ``area0`` (nt,)."""
+@nb.njit(inline="always", cache=True, fastmath=True)
+def _tf_element(G, F, j, d00, d01, d10, d11, A0, lam, mu, Y, nu):
+    """One triangle's relaxed StVK energy ``A0 W`` from its edge vectors ``G[:, j]`` (``G``
+    the 3x2 matrix of them) and ``D^-1 = [[d00, d01], [d10, d11]]``; writes the forces on
+    vertices 1 and 2 into ``F[:, j]`` (zero when slack)."""
+    g1x, g1y, g1z, g2x, g2y, g2z = G[0, j], G[1, j], G[2, j], G[3, j], G[4, j], G[5, j]
+    # F = G D^-1: columns f0, f1
+    f0x, f0y, f0z, f1x, f1y, f1z = times_2x2(g1x, g1y, g1z, g2x, g2y, g2z, d00, d01, d10, d11)
+    ea = 0.5 * (f0x * f0x + f0y * f0y + f0z * f0z - 1.0)
+    eb = 0.5 * (f0x * f1x + f0y * f1y + f0z * f1z)
+    ec = 0.5 * (f1x * f1x + f1y * f1y + f1z * f1z - 1.0)
+    W, s00, s01, s11 = _relaxed_stress(ea, eb, ec, lam, mu, Y, nu)
+    # P = F S (3x2), dU/dG = A0 P D^-T: the forces on vertices 1 and 2 are -A0 (P D^-T)
+    q0x, q0y, q0z, q1x, q1y, q1z = times_2x2(f0x, f0y, f0z, f1x, f1y, f1z, s00, s01, s01, s11)
+    fax, fay, faz, fbx, fby, fbz = times_2x2(q0x, q0y, q0z, q1x, q1y, q1z, d00, d10, d01, d11)
+    F[0, j] = -A0 * fax
+    F[1, j] = -A0 * fay
+    F[2, j] = -A0 * faz
+    F[3, j] = -A0 * fbx
+    F[4, j] = -A0 * fby
+    F[5, j] = -A0 * fbz
+    return A0 * W
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def tension_field_kernel(pos, box, tris, ref, lam, mu, Y, nu, fbuf, ebuf, vbuf, want_virial):
+    """Relaxed StVK per triangle, blocked (:mod:`._triangles`). ``ref`` (5, nt): the rows
+    ``D^-1_00, D^-1_01, D^-1_10, D^-1_11, A0`` (structure of arrays: the SIMD loop reads them
+    with unit stride). ``error_model="numpy"``: numba's ZeroDivisionError check would keep
+    the element loop scalar (no quotient here can divide by zero)."""
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    third = 1.0 / 3.0
     for c in prange(nchunk):
         lo, hi = chunk_bounds(c, nchunk, nt)
+        G, F = block_buffers()
         e = 0.0
-        for t in range(lo, hi):
-            p0 = tris[t, 0]
-            p1 = tris[t, 1]
-            p2 = tris[t, 2]
-            g1x, g1y, g1z, g2x, g2y, g2z = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-            d00, d01, d10, d11 = dinv[t, 0], dinv[t, 1], dinv[t, 2], dinv[t, 3]
-            # F = G D^-1: columns f0, f1
-            f0x = g1x * d00 + g2x * d10
-            f0y = g1y * d00 + g2y * d10
-            f0z = g1z * d00 + g2z * d10
-            f1x = g1x * d01 + g2x * d11
-            f1y = g1y * d01 + g2y * d11
-            f1z = g1z * d01 + g2z * d11
-            ea = 0.5 * (f0x * f0x + f0y * f0y + f0z * f0z - 1.0)
-            eb = 0.5 * (f0x * f1x + f0y * f1y + f0z * f1z)
-            ec = 0.5 * (f1x * f1x + f1y * f1y + f1z * f1z - 1.0)
-            W, s00, s01, s11 = _relaxed_stress(ea, eb, ec, lam, mu, Y, nu)
-            A0 = area0[t]
-            e += A0 * W
-            if W == 0.0:
-                continue
-            # P = F S (3x2), dU/dG = A0 P D^-T
-            q0x = f0x * s00 + f1x * s01
-            q0y = f0y * s00 + f1y * s01
-            q0z = f0z * s00 + f1z * s01
-            q1x = f0x * s01 + f1x * s11
-            q1y = f0y * s01 + f1y * s11
-            q1z = f0z * s01 + f1z * s11
-            fax = -A0 * (q0x * d00 + q1x * d01)  # on p1
-            fay = -A0 * (q0y * d00 + q1y * d01)
-            faz = -A0 * (q0z * d00 + q1z * d01)
-            fbx = -A0 * (q0x * d10 + q1x * d11)  # on p2
-            fby = -A0 * (q0y * d10 + q1y * d11)
-            fbz = -A0 * (q0z * d10 + q1z * d11)
-            fbuf[c, p1, 0] += fax
-            fbuf[c, p1, 1] += fay
-            fbuf[c, p1, 2] += faz
-            fbuf[c, p2, 0] += fbx
-            fbuf[c, p2, 1] += fby
-            fbuf[c, p2, 2] += fbz
-            fbuf[c, p0, 0] -= fax + fbx
-            fbuf[c, p0, 1] -= fay + fby
-            fbuf[c, p0, 2] -= faz + fbz
-            if want_virial:
-                for p in (p0, p1, p2):
-                    add_virial(vbuf, c, p, third, g1x, g1y, g1z, fax, fay, faz)
-                    add_virial(vbuf, c, p, third, g2x, g2y, g2z, fbx, fby, fbz)
+        for t0 in range(lo, hi, BLOCK):
+            n = min(BLOCK, hi - t0)
+            gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy)
+            # 1-D views (unit stride known to numba, no negative-index check: SIMD loads)
+            d00, d01 = ref[0][t0:t0 + n], ref[1][t0:t0 + n]
+            d10, d11, a0 = ref[2][t0:t0 + n], ref[3][t0:t0 + n], ref[4][t0:t0 + n]
+            for j in range(n):  # SIMD across the block's triangles
+                e += _tf_element(G, F, j, d00[j], d01[j], d10[j], d11[j], a0[j], lam, mu, Y, nu)
+            scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial)
         ebuf[c] = e
 
 
@@ -194,6 +191,8 @@ class TensionField(Term):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.dinv = np.ascontiguousarray(dinv, dtype=np.float64)
         self.area0 = np.ascontiguousarray(area0, dtype=np.float64)
+        #: (5, nt): dinv's four columns and area0 as rows, for the kernel
+        self._ref = np.ascontiguousarray(np.vstack([self.dinv.T, self.area0[None]]))
         self.youngs_2d = float(youngs_2d)
         self.lam = self.mu = 3.0 * self.youngs_2d / 8.0
 
@@ -229,8 +228,8 @@ class TensionField(Term):
         if len(self.triangles) == 0:
             return 0.0
         v, want = virial_args(vbuf)
-        tension_field_kernel(pos, box, self.triangles, self.dinv, self.area0, self.lam,
-                             self.mu, self.youngs_2d, NU, fbuf, ebuf, v, want)
+        tension_field_kernel(pos, box, self.triangles, self._ref, self.lam, self.mu,
+                             self.youngs_2d, NU, fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
     def hessian_blocks(self, pos, box, H):
