@@ -108,3 +108,48 @@ def scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial):
             for p in (p0, p1, p2):
                 add_virial(vbuf, c, p, third, G[0, j], G[1, j], G[2, j], f1x, f1y, f1z)
                 add_virial(vbuf, c, p, third, G[3, j], G[4, j], G[5, j], f2x, f2y, f2z)
+
+
+# ------------------------------------------------------------------ Hessian assembly
+#: Triangles per call of a term's block function in :func:`hessian_coo` and
+#: :func:`hessian_diagonal` (bounds the (m, 9, 9) scratch: 5 MiB)
+HESSIAN_CHUNK = 8192
+
+
+def triangle_dofs(tris: np.ndarray) -> np.ndarray:
+    """(nt, 9) int64: the dof indices ``3 p_v + c`` of each triangle's vertices, in the order
+    of a 9x9 triangle block (vertex-major)."""
+    return (3 * np.asarray(tris, np.int64)[:, :, None] + np.arange(3)).reshape(-1, 9)
+
+
+def hessian_coo(tris: np.ndarray, blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COO triplets ``(rows, cols, vals)`` (int64, int64, float64) of per-triangle 9x9 blocks.
+
+    ``blocks(lo, hi)`` returns the blocks of triangles ``lo..hi-1``, shape (hi - lo, 9, 9),
+    in the units of the term's Hessian; triangles whose block is all zero are left out.
+    Duplicates (shared vertices) are left for the caller to sum."""
+    nt = len(tris)
+    rows, cols, vals = [], [], []
+    for lo in range(0, nt, HESSIAN_CHUNK):
+        hi = min(lo + HESSIAN_CHUNK, nt)
+        K = blocks(lo, hi)
+        keep = np.flatnonzero(np.abs(K).reshape(hi - lo, -1).max(axis=1) > 0.0)
+        idx = triangle_dofs(tris[lo:hi][keep])
+        shape = (len(keep), 9, 9)
+        rows.append(np.broadcast_to(idx[:, :, None], shape).ravel())
+        cols.append(np.broadcast_to(idx[:, None, :], shape).ravel())
+        vals.append(K[keep].ravel())
+    if not rows:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+
+
+def hessian_diagonal(tris: np.ndarray, blocks, H: np.ndarray) -> None:
+    """Add the 3x3 diagonal blocks of the per-triangle 9x9 blocks (``blocks`` as in
+    :func:`hessian_coo`) into ``H`` (N, 3, 3)."""
+    tris = np.asarray(tris, np.int64)
+    for lo in range(0, len(tris), HESSIAN_CHUNK):
+        hi = min(lo + HESSIAN_CHUNK, len(tris))
+        K = blocks(lo, hi)
+        for v in range(3):
+            np.add.at(H, tris[lo:hi, v], K[:, 3 * v:3 * v + 3, 3 * v:3 * v + 3])

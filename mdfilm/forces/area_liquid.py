@@ -47,7 +47,7 @@ from numba import prange
 
 from ._kernels import chunk_bounds
 from ._triangles import (BLOCK, block_buffers, cross, edge_vectors, gather_edges,
-                         scatter_block, unit_normal)
+                         hessian_coo, hessian_diagonal, scatter_block, unit_normal)
 from .base import Decision, LammpsRefusal, Term, virial_args
 from ..units import SQRT3
 
@@ -120,30 +120,46 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
 
 
 @nb.njit(cache=True)
-def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
-    """Positive diagonal blocks: the area's exact ``w |b|^2/(4A) n n`` (b the opposite edge)
-    plus the regulariser's leading ``kappa / (4 A) I``; the sheet-edge term's small negative
-    stiffness ``-2 beta I`` is left out (a preconditioner must stay positive definite)."""
+def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
+    """(hi - lo, 9, 9): positive semi-definite Hessian blocks of triangles ``lo..hi-1``
+    (gamma; vertex-major dofs), ``n`` the unit normal, ``P = I - n n``, ``e_v`` the edge
+    opposite vertex ``v`` (``r_2 - r_1, r_0 - r_2, r_1 - r_0``):
+
+    * area: ``(w / 4A) (e_u . e_v) n n^T`` = ``w A (grad N_u . grad N_v) n n^T``, the exact
+      normal-normal part of ``w d^2A``. The rest of ``d^2A`` is the in-plane form
+      ``2 A det(grad u)`` (indefinite, zero diagonal blocks): left out;
+    * regulariser ``(kappa/16) Q / A`` with ``Q = S - 4 sqrt3 A >= 0`` (Weitzenboeck; zero
+      exactly for equilateral triangles): ``(kappa / 16A) (2 L (x) P - 4 sqrt3 R_uv)``, the
+      Hessian of the in-plane quadratic ``Q`` (PSD: ``Q >= 0``), ``L`` the triangle's graph
+      Laplacian and ``R_uv`` the in-plane area's ``+-R/2``, ``R x = x cross n``, on the pairs
+      ``(0,1), (1,2), (2,0)``. Exact at any equilateral triangle (there ``Q``, ``dQ`` and the
+      out-of-plane part of ``d^2 Q`` vanish); the terms in ``Q`` and ``dQ`` are left out.
+    The sheet edge's ``-beta |r_01|^2`` (negative semi-definite) is left out."""
+    K = np.zeros((hi - lo, 9, 9))
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for t in range(tris.shape[0]):
-        p0 = tris[t, 0]
-        p1 = tris[t, 1]
-        p2 = tris[t, 2]
-        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
+    s3 = np.sqrt(3.0)
+    for t in range(lo, hi):
+        ax, ay, az, bx, by, bz = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
+                                              Lx, Ly, iLx, iLy)
         nx, ny, nz, mm = unit_normal(ax, ay, az, bx, by, bz)
-        A = 0.5 * mm
         n = (nx, ny, nz)
-        opp = ((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2,
-               bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az)
-        verts = (p0, p1, p2)
-        for v in range(3):
-            p = verts[v]
-            k = weight[t] * opp[v] / (4.0 * A)
-            for i in range(3):
-                H[p, i, i] += kappa / (4.0 * A)
-                for j in range(3):
-                    H[p, i, j] += k * n[i] * n[j]
+        R = ((0.0, nz, -ny), (-nz, 0.0, nx), (ny, -nx, 0.0))
+        opp = ((bx - ax, by - ay, bz - az), (-bx, -by, -bz), (ax, ay, az))
+        kw = weight[t] / (2.0 * mm)  # w / (4 A)
+        kr = kappa / (8.0 * mm)  # kappa / (16 A)
+        for u in range(3):
+            for v in range(3):
+                gram = opp[u][0] * opp[v][0] + opp[u][1] * opp[v][1] + opp[u][2] * opp[v][2]
+                lap = 2.0 if u == v else -1.0
+                rot = 0.5 if v == (u + 1) % 3 else (-0.5 if u == (v + 1) % 3 else 0.0)
+                for i in range(3):
+                    for j in range(3):
+                        nn = n[i] * n[j]
+                        proj = (1.0 if i == j else 0.0) - nn
+                        K[t - lo, 3 * u + i, 3 * v + j] = (
+                            kw * gram * nn + kr * (2.0 * lap * proj - 4.0 * s3 * rot * R[i][j]))
+    return K
 
 
 class AreaLiquid(Term):
@@ -250,8 +266,35 @@ class AreaLiquid(Term):
                            fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
+    def _blocks(self, pos, box):
+        """``blocks(lo, hi)`` for :func:`._triangles.hessian_coo` (see :func:`_area_blocks`)."""
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        box = np.asarray(box, dtype=np.float64)
+        return lambda lo, hi: _area_blocks(pos, box, self.triangles, self.weight, self.kappa,
+                                           lo, hi)
+
+    def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, vals): COO triplets (int64, int64, float64) of a symmetric positive
+        semi-definite approximation of this term's Hessian at ``pos`` (N, 3), in gamma, dof
+        ``3 i + c``, duplicates summed by the caller (:func:`_area_blocks`): per triangle the
+        area's normal-normal stiffness ``gamma w A grad N_u . grad N_v n n^T`` and the
+        regulariser's in-plane ``(kappa/16A) d^2 Q``.
+
+        Where it is exact. The dropped in-plane part of the area's Hessian is a null
+        Lagrangian: on a flat mesh the liquid's area does not change when a particle all of
+        whose triangles carry the same weight moves in the plane, so these parts cancel in
+        that particle's row and column. Hence on any flat configuration, with ``kappa = 0``,
+        the rows of all liquid particles are exact (the dropped ``-beta |r_01|^2`` acts on
+        sheet particles only); with ``kappa > 0`` they are exact on the flat equilateral
+        lattice (any scale). On a curved film the error is of order gamma times the
+        curvature's angle per triangle. The preconditioner of the Newton solver; not on the
+        force path."""
+        return hessian_coo(self.triangles, self._blocks(pos, box))
+
     def hessian_blocks(self, pos, box, H):
-        _area_hessian_blocks(pos, box, self.triangles, self.weight, self.kappa, H)
+        """The 3x3 diagonal blocks of :meth:`hessian_sparse`, added into ``H``: the area's
+        exact ``w |e_v|^2 / (4A) n n^T`` and the regulariser's ``kappa / (4A) P``."""
+        hessian_diagonal(self.triangles, self._blocks(pos, box), H)
 
     def omega2_bound(self):
         """Gershgorin on the equilateral reference: per vertex the area's out-of-plane block is

@@ -30,8 +30,8 @@ import numpy as np
 from numba import prange
 
 from ._kernels import chunk_bounds
-from ._triangles import (BLOCK, block_buffers, edge_vectors, gather_edges, scatter_block,
-                         times_2x2, unit_normal)
+from ._triangles import (BLOCK, block_buffers, edge_vectors, gather_edges, hessian_coo,
+                         hessian_diagonal, scatter_block, times_2x2)
 from .base import Decision, LammpsRefusal, Term, virial_args
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
@@ -131,7 +131,7 @@ def reference_geometry(positions, box, triangles):
 
 def reference_stiffness(youngs_2d: float) -> np.ndarray:
     """The 6x6 in-plane stiffness matrix ``A0 B^T C B`` of the equilateral reference triangle
-    (linear, taut StVK with lambda = mu = 3Y/8) — for the omega bound and the preconditioner."""
+    (linear, taut StVK with lambda = mu = 3Y/8) — for the omega bound."""
     lam = mu = 3.0 * youngs_2d / 8.0
     X = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3.0) / 2.0]])
     A0 = np.sqrt(3.0) / 4.0
@@ -149,24 +149,90 @@ def reference_stiffness(youngs_2d: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _tf_hessian_blocks(pos, box, tris, kdiag, H):
-    """Per vertex ``kdiag (I - n n)``: the reference element's in-plane diagonal stiffness in
-    the triangle's current plane (an estimate: exact for a taut, untilted, unstrained
-    element; the tension's out-of-plane stiffness, of order gamma << Y, is left out)."""
+def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
+    """Fill ``C`` (3, 3), the tangent ``d^2 W / dE^2`` in Voigt form (``E00, E11, 2 E01``),
+    and ``S`` (2, 2), the stress ``dW/dE``, of the relaxed StVK energy at Green strain
+    ``[[a, b], [b, c]]`` (units of ``Y``); return False (both zero) when slack.
+
+    Taut: StVK's ``C``. Wrinkled (``W = Y e1^2 / 2``, ``e1`` the major eigenvalue, ``v1, v2``
+    the eigenvectors): ``d^2 W = Y (v1.dE.v1)^2 + Y e1 d^2 e1`` with ``d^2 e1 = v1.d^2E.v1 +
+    2 (v1.dE.v2)^2 / (e1 - e2)``; the first two terms are ``C``, the third goes with ``S``.
+    Both are positive semi-definite (in the taut regime ``S`` is too: both principal
+    stresses >= 0), so the element Hessian below is exact and PSD in every regime."""
+    m = 0.5 * (a + c)
+    h = 0.5 * (a - c)
+    d = np.sqrt(h * h + b * b)
+    e1 = m + d
+    e2 = m - d
+    C[:] = 0.0
+    S[:] = 0.0
+    if e1 <= 0.0:
+        return False
+    if e2 >= -nu * e1:
+        tr = a + c
+        C[0, 0] = C[1, 1] = lam + 2.0 * mu
+        C[0, 1] = C[1, 0] = lam
+        C[2, 2] = mu
+        S[0, 0] = lam * tr + 2.0 * mu * a
+        S[0, 1] = S[1, 0] = 2.0 * mu * b
+        S[1, 1] = lam * tr + 2.0 * mu * c
+        return True
+    g = 1.0 / (e1 - e2)  # > 0: e2 < -nu e1 < 0 < e1
+    p00, p01, p11 = (a - e2) * g, b * g, (c - e2) * g  # P1 = v1 v1^T
+    S[0, 0], S[0, 1], S[1, 0], S[1, 1] = Y * e1 * p00, Y * e1 * p01, Y * e1 * p01, Y * e1 * p11
+    va = (p00, p11, p01)  # v1.dE.v1 = va . eps
+    vb = (-p01, p01, 0.5 * (p00 - p11))  # v1.dE.v2 = vb . eps
+    k2 = 2.0 * Y * e1 * g
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = Y * va[i] * va[j] + k2 * vb[i] * vb[j]
+    return True
+
+
+@nb.njit(cache=True)
+def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
+    """(hi - lo, 9, 9): the Hessian blocks ``A0 [B^T C B + (gN S gN^T) (x) I_3]`` of triangles
+    ``lo..hi-1`` (gamma; vertex-major dofs) — material and geometric stiffness of the
+    constant-strain element, ``B`` (3, 9) = ``d(E00, E11, 2 E01)/dx`` at the current ``F``,
+    ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles."""
+    K = np.zeros((hi - lo, 9, 9))
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for t in range(tris.shape[0]):
-        p0 = tris[t, 0]
-        p1 = tris[t, 1]
-        p2 = tris[t, 2]
-        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-        nx, ny, nz, _ = unit_normal(ax, ay, az, bx, by, bz)
-        n = (nx, ny, nz)
-        for p in (p0, p1, p2):
-            for i in range(3):
-                H[p, i, i] += kdiag
-                for j in range(3):
-                    H[p, i, j] -= kdiag * n[i] * n[j]
+    C = np.empty((3, 3))
+    S = np.empty((2, 2))
+    gN = np.empty((3, 2))
+    B = np.empty((3, 9))
+    for t in range(lo, hi):
+        g1x, g1y, g1z, g2x, g2y, g2z = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
+                                                    Lx, Ly, iLx, iLy)
+        d00, d01, d10, d11, A0 = ref[0, t], ref[1, t], ref[2, t], ref[3, t], ref[4, t]
+        f0 = times_2x2(g1x, g1y, g1z, g2x, g2y, g2z, d00, d01, d10, d11)  # F's two columns
+        ea = 0.5 * (f0[0] * f0[0] + f0[1] * f0[1] + f0[2] * f0[2] - 1.0)
+        eb = 0.5 * (f0[0] * f0[3] + f0[1] * f0[4] + f0[2] * f0[5])
+        ec = 0.5 * (f0[3] * f0[3] + f0[4] * f0[4] + f0[5] * f0[5] - 1.0)
+        if not _tf_tangent(ea, eb, ec, lam, mu, Y, nu, C, S):
+            continue
+        gN[1, 0], gN[1, 1], gN[2, 0], gN[2, 1] = d00, d01, d10, d11
+        gN[0, 0], gN[0, 1] = -d00 - d10, -d01 - d11
+        for v in range(3):
+            for k in range(3):
+                B[0, 3 * v + k] = gN[v, 0] * f0[k]
+                B[1, 3 * v + k] = gN[v, 1] * f0[3 + k]
+                B[2, 3 * v + k] = gN[v, 1] * f0[k] + gN[v, 0] * f0[3 + k]
+        Kt = K[t - lo]
+        for i in range(9):
+            for j in range(9):
+                acc = 0.0
+                for p in range(3):
+                    acc += B[p, i] * (C[p, 0] * B[0, j] + C[p, 1] * B[1, j] + C[p, 2] * B[2, j])
+                Kt[i, j] = A0 * acc
+        for v in range(3):
+            for w in range(3):
+                geo = A0 * (gN[v, 0] * (S[0, 0] * gN[w, 0] + S[0, 1] * gN[w, 1])
+                            + gN[v, 1] * (S[1, 0] * gN[w, 0] + S[1, 1] * gN[w, 1]))
+                for k in range(3):
+                    Kt[3 * v + k, 3 * w + k] += geo
+    return K
 
 
 class TensionField(Term):
@@ -232,10 +298,28 @@ class TensionField(Term):
                              self.youngs_2d, NU, fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
+    def _blocks(self, pos, box):
+        """``blocks(lo, hi)`` for :func:`._triangles.hessian_coo` (see :func:`_tf_blocks`)."""
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        box = np.asarray(box, dtype=np.float64)
+        return lambda lo, hi: _tf_blocks(pos, box, self.triangles, self._ref, self.lam,
+                                         self.mu, self.youngs_2d, NU, lo, hi)
+
+    def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, vals): COO triplets (int64, int64, float64) of this term's Hessian
+        ``d^2U/dx dx`` at ``pos`` (N, 3), in gamma (``gamma a^2 / a^2``), dof ``3 i + c``,
+        duplicates summed by the caller. Exact (not an approximation) and positive
+        semi-definite in every regime: per triangle the material stiffness ``A0 B^T C B`` at
+        the current deformation gradient plus the geometric stiffness ``A0 (gN S gN^T) I_3``,
+        whose stress is never compressive (the relaxed energy is convex in ``F``); slack
+        triangles contribute nothing (:func:`_tf_tangent`). Only on a regime boundary (the
+        energy is C^1, not C^2 there) is it one of the two one-sided Hessians.
+        The preconditioner of the Newton solver; not on the force path."""
+        return hessian_coo(self.triangles, self._blocks(pos, box))
+
     def hessian_blocks(self, pos, box, H):
-        K = reference_stiffness(self.youngs_2d)
-        kdiag = 0.5 * float(K[0, 0] + K[1, 1])  # vertex 0's 2x2 block is isotropic by symmetry
-        _tf_hessian_blocks(pos, box, self.triangles, kdiag, H)
+        """The 3x3 diagonal blocks of :meth:`hessian_sparse` (exact), added into ``H``."""
+        hessian_diagonal(self.triangles, self._blocks(pos, box), H)
 
     @classmethod
     def omega2_of(cls, params):
