@@ -12,19 +12,31 @@ at a time is bound by that scalar arithmetic. The kernels instead take the trian
 3. :func:`scatter_block`: ``F`` into the chunk's force buffer, minus their sum on vertex 0,
    and the virial when asked.
 
-Each chunk allocates its ``G`` and ``F`` once per call (:func:`block_buffers`); they stay in L1.
+Each chunk allocates its ``G`` and ``F`` once per call (:func:`chunk_blocks`); they stay in L1.
 Results equal the one-at-a-time loop's to rounding (the energy's summation order differs).
+
+The Hessian (:meth:`~mdfilm.forces.base.Term.hessian_sparse`): each term's numba function
+returns the 9x9 blocks of a range of triangles, :func:`hessian_coo` turns them into COO
+triplets and :func:`hessian_diagonal` adds their diagonal 3x3 blocks; :class:`TriangleTerm`
+holds that plumbing and ``compute``.
 """
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
-from ._kernels import add_virial, min_image
+from ._kernels import add_virial, chunk_bounds, min_image
+from .base import Term, virial_args
 
 #: Triangles per block: ``G`` and ``F`` of one block are 2 x 6 KiB (measured: 32-256 alike;
 #: 128 is 4 % faster than 64 at 10^5 particles)
 BLOCK = 128
+
+
+@nb.njit(inline="always", cache=True)
+def box_lengths(box):
+    """``(Lx, Ly, 1/Lx, 1/Ly)`` of the periodic box (2,)."""
+    return box[0], box[1], 1.0 / box[0], 1.0 / box[1]
 
 
 @nb.njit(inline="always", cache=True)
@@ -60,15 +72,19 @@ def times_2x2(ux, uy, uz, vx, vy, vz, m00, m01, m10, m11):
 
 
 @nb.njit(inline="always", cache=True)
-def block_buffers():
-    """``(G, F)``: one chunk's scratch, (6, BLOCK) float64 each (uninitialised)."""
-    return np.empty((6, BLOCK)), np.empty((6, BLOCK))
+def chunk_blocks(c, nchunk, nt):
+    """``(lo, hi, G, F)``: chunk ``c``'s triangles ``[lo, hi)`` (of ``nt`` in ``nchunk``
+    static chunks) and its scratch, (6, BLOCK) float64 each (uninitialised)."""
+    lo, hi = chunk_bounds(c, nchunk, nt)
+    return lo, hi, np.empty((6, BLOCK)), np.empty((6, BLOCK))
 
 
 @nb.njit(inline="always", cache=True)
-def gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy):
-    """``G[:, j]`` = the edge vectors ``(r_1 - r_0, r_2 - r_0)`` of triangle ``t0 + j``, for
-    ``j < n`` (``a``)."""
+def gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy):
+    """``G[:, j]`` = the edge vectors ``(r_1 - r_0, r_2 - r_0)`` (``a``) of triangle
+    ``t0 + j``, for the ``n = min(BLOCK, hi - t0)`` triangles of the block from ``t0``;
+    returns ``n``."""
+    n = min(BLOCK, hi - t0)
     for j in range(n):
         t = t0 + j
         ax, ay, az, bx, by, bz = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
@@ -79,6 +95,7 @@ def gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy):
         G[3, j] = bx
         G[4, j] = by
         G[5, j] = bz
+    return n
 
 
 @nb.njit(inline="always", cache=True)
@@ -153,3 +170,40 @@ def hessian_diagonal(tris: np.ndarray, blocks, H: np.ndarray) -> None:
         K = blocks(lo, hi)
         for v in range(3):
             np.add.at(H, tris[lo:hi, v], K[:, 3 * v:3 * v + 3, 3 * v:3 * v + 3])
+
+
+class TriangleTerm(Term):
+    """What the triangle terms share: ``compute`` through the blocked force kernel, and the
+    Hessian's diagonal blocks from the per-triangle 9x9 blocks (each term documents its own
+    :meth:`hessian_sparse`, ``hessian_coo(self.triangles, self._blocks(pos, box))``).
+
+    A subclass sets ``triangles`` (nt, 3) int64 and the numba kernels ``kernel`` (called
+    ``kernel(pos, box, triangles, *self._kernel_args(), fbuf, ebuf, vbuf, want_virial)``) and
+    ``block_kernel`` (``block_kernel(pos, box, triangles, *self._block_args(), lo, hi)`` ->
+    (hi - lo, 9, 9) in gamma), as staticmethods."""
+
+    triangles: np.ndarray
+
+    def _kernel_args(self) -> tuple:
+        raise NotImplementedError(f"{type(self).__name__}._kernel_args")
+
+    def _block_args(self) -> tuple:
+        raise NotImplementedError(f"{type(self).__name__}._block_args")
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.triangles) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        self.kernel(pos, box, self.triangles, *self._kernel_args(), fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+    def _blocks(self, pos, box):
+        """``blocks(lo, hi)`` for :func:`hessian_coo` at ``pos`` (N, 3), ``box`` (2,)."""
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        box = np.asarray(box, dtype=np.float64)
+        args = self._block_args()
+        return lambda lo, hi: self.block_kernel(pos, box, self.triangles, *args, lo, hi)
+
+    def hessian_blocks(self, pos, box, H):
+        """The 3x3 diagonal blocks of :meth:`hessian_sparse`, added into ``H`` (N, 3, 3)."""
+        hessian_diagonal(self.triangles, self._blocks(pos, box), H)

@@ -45,10 +45,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import chunk_bounds
-from ._triangles import (BLOCK, block_buffers, cross, edge_vectors, gather_edges,
-                         hessian_coo, hessian_diagonal, scatter_block, unit_normal)
-from .base import Decision, LammpsRefusal, Term, virial_args
+from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, cross, edge_vectors,
+                         gather_edges, hessian_coo, scatter_block, unit_normal)
+from .base import Decision, LammpsRefusal
 from ..units import SQRT3
 
 #: Reference (equilateral, a = 1) triangle area
@@ -101,16 +100,13 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
     """
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    Lx, Ly, iLx, iLy = box_lengths(box)
     k8 = kappa / 8.0
     for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nt)
-        G, F = block_buffers()
+        lo, hi, G, F = chunk_blocks(c, nchunk, nt)
         e = 0.0
         for t0 in range(lo, hi, BLOCK):
-            n = min(BLOCK, hi - t0)
-            gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy)
+            n = gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy)
             w = weight[t0:t0 + n]  # views: no negative-index check in the SIMD loop
             beta = edge_share[t0:t0 + n]
             for j in range(n):  # SIMD across the block's triangles
@@ -136,8 +132,7 @@ def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
       out-of-plane part of ``d^2 Q`` vanish); the terms in ``Q`` and ``dQ`` are left out.
     The sheet edge's ``-beta |r_01|^2`` (negative semi-definite) is left out."""
     K = np.zeros((hi - lo, 9, 9))
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    Lx, Ly, iLx, iLy = box_lengths(box)
     s3 = np.sqrt(3.0)
     for t in range(lo, hi):
         ax, ay, az, bx, by, bz = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
@@ -162,7 +157,7 @@ def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
     return K
 
 
-class AreaLiquid(Term):
+class AreaLiquid(TriangleTerm):
     """The liquid surface's area energy with a shape regulariser.
 
     Parameters
@@ -183,6 +178,8 @@ class AreaLiquid(Term):
 
     name = "area_liquid"
     internal = True
+    kernel = staticmethod(area_liquid_kernel)
+    block_kernel = staticmethod(_area_blocks)
 
     def __init__(self, triangles, weight, edge_share, regularization=DEFAULT_REGULARIZATION,
                  surface_tension: float = 1.0):
@@ -258,20 +255,11 @@ class AreaLiquid(Term):
                             expected='"springs" for a LAMMPS export')
 
     # ------------------------------------------------------------------ numbers
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.triangles) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        area_liquid_kernel(pos, box, self.triangles, self.weight, self.edge_share, self.kappa,
-                           fbuf, ebuf, v, want)
-        return float(ebuf.sum())
+    def _kernel_args(self):
+        return (self.weight, self.edge_share, self.kappa)
 
-    def _blocks(self, pos, box):
-        """``blocks(lo, hi)`` for :func:`._triangles.hessian_coo` (see :func:`_area_blocks`)."""
-        pos = np.ascontiguousarray(pos, dtype=np.float64)
-        box = np.asarray(box, dtype=np.float64)
-        return lambda lo, hi: _area_blocks(pos, box, self.triangles, self.weight, self.kappa,
-                                           lo, hi)
+    def _block_args(self):
+        return (self.weight, self.kappa)
 
     def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, cols, vals): COO triplets (int64, int64, float64) of a symmetric positive
@@ -290,11 +278,6 @@ class AreaLiquid(Term):
         curvature's angle per triangle. The preconditioner of the Newton solver; not on the
         force path."""
         return hessian_coo(self.triangles, self._blocks(pos, box))
-
-    def hessian_blocks(self, pos, box, H):
-        """The 3x3 diagonal blocks of :meth:`hessian_sparse`, added into ``H``: the area's
-        exact ``w |e_v|^2 / (4A) n n^T`` and the regulariser's ``kappa / (4A) P``."""
-        hessian_diagonal(self.triangles, self._blocks(pos, box), H)
 
     def omega2_bound(self):
         """Gershgorin on the equilateral reference: per vertex the area's out-of-plane block is

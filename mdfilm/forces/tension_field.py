@@ -29,10 +29,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import chunk_bounds
-from ._triangles import (BLOCK, block_buffers, edge_vectors, gather_edges, hessian_coo,
-                         hessian_diagonal, scatter_block, times_2x2)
-from .base import Decision, LammpsRefusal, Term, virial_args
+from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, edge_vectors,
+                         gather_edges, hessian_coo, scatter_block, times_2x2)
+from .base import Decision, LammpsRefusal
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
 NU = 1.0 / 3.0
@@ -96,15 +95,12 @@ def tension_field_kernel(pos, box, tris, ref, lam, mu, Y, nu, fbuf, ebuf, vbuf, 
     the element loop scalar (no quotient here can divide by zero)."""
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    Lx, Ly, iLx, iLy = box_lengths(box)
     for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nt)
-        G, F = block_buffers()
+        lo, hi, G, F = chunk_blocks(c, nchunk, nt)
         e = 0.0
         for t0 in range(lo, hi, BLOCK):
-            n = min(BLOCK, hi - t0)
-            gather_edges(pos, tris, t0, n, G, Lx, Ly, iLx, iLy)
+            n = gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy)
             # 1-D views (unit stride known to numba, no negative-index check: SIMD loads)
             d00, d01 = ref[0][t0:t0 + n], ref[1][t0:t0 + n]
             d10, d11, a0 = ref[2][t0:t0 + n], ref[3][t0:t0 + n], ref[4][t0:t0 + n]
@@ -196,8 +192,7 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
     constant-strain element, ``B`` (3, 9) = ``d(E00, E11, 2 E01)/dx`` at the current ``F``,
     ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles."""
     K = np.zeros((hi - lo, 9, 9))
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    Lx, Ly, iLx, iLy = box_lengths(box)
     C = np.empty((3, 3))
     S = np.empty((2, 2))
     gN = np.empty((3, 2))
@@ -235,7 +230,7 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
     return K
 
 
-class TensionField(Term):
+class TensionField(TriangleTerm):
     """Relaxed (tension-field) StVK membrane on the sheet's triangles.
 
     Parameters
@@ -252,6 +247,8 @@ class TensionField(Term):
 
     name = "tension_field"
     internal = True
+    kernel = staticmethod(tension_field_kernel)
+    block_kernel = staticmethod(_tf_blocks)
 
     def __init__(self, triangles, dinv, area0, youngs_2d: float):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
@@ -290,20 +287,11 @@ class TensionField(Term):
                             "film.model = 'lattice'", key="film.model", value="tension_field",
                             expected='"lattice" for a LAMMPS export')
 
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.triangles) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        tension_field_kernel(pos, box, self.triangles, self._ref, self.lam, self.mu,
-                             self.youngs_2d, NU, fbuf, ebuf, v, want)
-        return float(ebuf.sum())
+    def _kernel_args(self):
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
 
-    def _blocks(self, pos, box):
-        """``blocks(lo, hi)`` for :func:`._triangles.hessian_coo` (see :func:`_tf_blocks`)."""
-        pos = np.ascontiguousarray(pos, dtype=np.float64)
-        box = np.asarray(box, dtype=np.float64)
-        return lambda lo, hi: _tf_blocks(pos, box, self.triangles, self._ref, self.lam,
-                                         self.mu, self.youngs_2d, NU, lo, hi)
+    def _block_args(self):
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
 
     def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, cols, vals): COO triplets (int64, int64, float64) of this term's Hessian
@@ -316,10 +304,6 @@ class TensionField(Term):
         energy is C^1, not C^2 there) is it one of the two one-sided Hessians.
         The preconditioner of the Newton solver; not on the force path."""
         return hessian_coo(self.triangles, self._blocks(pos, box))
-
-    def hessian_blocks(self, pos, box, H):
-        """The 3x3 diagonal blocks of :meth:`hessian_sparse` (exact), added into ``H``."""
-        hessian_diagonal(self.triangles, self._blocks(pos, box), H)
 
     @classmethod
     def omega2_of(cls, params):
