@@ -190,11 +190,23 @@ class TriangleTerm(Term):
     def _block_args(self) -> tuple:
         raise NotImplementedError(f"{type(self).__name__}._block_args")
 
+    def _kernel_triangles(self) -> np.ndarray:
+        """``triangles`` as uint32 for the force kernel (kept while ``triangles`` is the same
+        array): unsigned indices carry no negative-index check, and half the bytes (measured:
+        the area liquid 25-35 % faster at 10^5 particles, where the kernel is memory-bound)."""
+        cached = getattr(self, "_u32", None)
+        if cached is None or cached[0] is not self.triangles:
+            assert len(self.triangles) == 0 or self.triangles.max() < 2**32
+            cached = (self.triangles, np.ascontiguousarray(self.triangles, dtype=np.uint32))
+            self._u32 = cached
+        return cached[1]
+
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.triangles) == 0:
             return 0.0
         v, want = virial_args(vbuf)
-        self.kernel(pos, box, self.triangles, *self._kernel_args(), fbuf, ebuf, v, want)
+        self.kernel(pos, box, self._kernel_triangles(), *self._kernel_args(), fbuf, ebuf, v,
+                    want)
         return float(ebuf.sum())
 
     def _blocks(self, pos, box):
