@@ -133,32 +133,56 @@ def scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial):
 HESSIAN_CHUNK = 8192
 
 
-def triangle_dofs(tris: np.ndarray) -> np.ndarray:
-    """(nt, 9) int64: the dof indices ``3 p_v + c`` of each triangle's vertices, in the order
-    of a 9x9 triangle block (vertex-major)."""
-    return (3 * np.asarray(tris, np.int64)[:, :, None] + np.arange(3)).reshape(-1, 9)
+@nb.njit(cache=True)
+def _emit_blocks(rows, cols, vals, at, tris, lo, K):
+    """Write the triplets of the nonzero blocks ``K`` (m, 9, 9) of triangles ``lo..lo+m-1``
+    from position ``at``; return the new ``at``."""
+    for k in range(K.shape[0]):
+        nz = False
+        for i in range(9):
+            for j in range(9):
+                if K[k, i, j] != 0.0:
+                    nz = True
+        if not nz:
+            continue
+        for i in range(9):
+            ri = 3 * tris[lo + k, i // 3] + i % 3
+            for j in range(9):
+                rows[at] = ri
+                cols[at] = 3 * tris[lo + k, j // 3] + j % 3
+                vals[at] = K[k, i, j]
+                at += 1
+    return at
 
 
 def hessian_coo(tris: np.ndarray, blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """COO triplets ``(rows, cols, vals)`` (int64, int64, float64) of per-triangle 9x9 blocks.
+    """COO triplets ``(rows, cols, vals)`` (int64, int64, float64) of per-triangle 9x9 blocks,
+    dof ``3 p + c`` (vertex-major within a block).
 
     ``blocks(lo, hi)`` returns the blocks of triangles ``lo..hi-1``, shape (hi - lo, 9, 9),
     in the units of the term's Hessian; triangles whose block is all zero are left out.
     Duplicates (shared vertices) are left for the caller to sum."""
+    tris = np.asarray(tris, np.int64)
     nt = len(tris)
-    rows, cols, vals = [], [], []
+    rows = np.empty(81 * nt, np.int64)
+    cols = np.empty(81 * nt, np.int64)
+    vals = np.empty(81 * nt)
+    at = 0
     for lo in range(0, nt, HESSIAN_CHUNK):
-        hi = min(lo + HESSIAN_CHUNK, nt)
-        K = blocks(lo, hi)
-        keep = np.flatnonzero(np.abs(K).reshape(hi - lo, -1).max(axis=1) > 0.0)
-        idx = triangle_dofs(tris[lo:hi][keep])
-        shape = (len(keep), 9, 9)
-        rows.append(np.broadcast_to(idx[:, :, None], shape).ravel())
-        cols.append(np.broadcast_to(idx[:, None, :], shape).ravel())
-        vals.append(K[keep].ravel())
-    if not rows:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
-    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        at = _emit_blocks(rows, cols, vals, at, tris, lo,
+                          blocks(lo, min(lo + HESSIAN_CHUNK, nt)))
+    return rows[:at], cols[:at], vals[:at]
+
+
+@nb.njit(cache=True)
+def _add_diagonal(H, tris, lo, K):
+    """``H[p] += K[t - lo, 3v:3v+3, 3v:3v+3]`` for each vertex ``p = tris[t, v]``."""
+    for k in range(K.shape[0]):
+        for v in range(3):
+            p = tris[lo + k, v]
+            for i in range(3):
+                for j in range(3):
+                    H[p, i, j] += K[k, 3 * v + i, 3 * v + j]
 
 
 def hessian_diagonal(tris: np.ndarray, blocks, H: np.ndarray) -> None:
@@ -166,10 +190,7 @@ def hessian_diagonal(tris: np.ndarray, blocks, H: np.ndarray) -> None:
     :func:`hessian_coo`) into ``H`` (N, 3, 3)."""
     tris = np.asarray(tris, np.int64)
     for lo in range(0, len(tris), HESSIAN_CHUNK):
-        hi = min(lo + HESSIAN_CHUNK, len(tris))
-        K = blocks(lo, hi)
-        for v in range(3):
-            np.add.at(H, tris[lo:hi, v], K[:, 3 * v:3 * v + 3, 3 * v:3 * v + 3])
+        _add_diagonal(H, tris, lo, blocks(lo, min(lo + HESSIAN_CHUNK, len(tris))))
 
 
 class TriangleTerm(Term):
