@@ -17,8 +17,8 @@ Results equal the one-at-a-time loop's to rounding (the energy's summation order
 
 The Hessian (:meth:`~mdfilm.forces.base.Term.hessian_sparse`): each term's numba function
 returns the 9x9 blocks of a range of triangles, :func:`hessian_coo` turns them into COO
-triplets and :func:`hessian_diagonal` adds their diagonal 3x3 blocks; :class:`TriangleTerm`
-holds that plumbing and ``compute``.
+triplets (the kernels add only their diagonal 3x3 blocks into an (N, 3, 3) array for
+``hessian_blocks``); :class:`TriangleTerm` holds that plumbing and ``compute``.
 """
 from __future__ import annotations
 
@@ -128,8 +128,8 @@ def scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial):
 
 
 # ------------------------------------------------------------------ Hessian assembly
-#: Triangles per call of a term's block function in :func:`hessian_coo` and
-#: :func:`hessian_diagonal` (bounds the (m, 9, 9) scratch: 5 MiB)
+#: Triangles per call of a term's block function in :func:`hessian_coo` (bounds the
+#: (m, 9, 9) scratch: 5 MiB)
 HESSIAN_CHUNK = 8192
 
 
@@ -174,23 +174,19 @@ def hessian_coo(tris: np.ndarray, blocks) -> tuple[np.ndarray, np.ndarray, np.nd
     return rows[:at], cols[:at], vals[:at]
 
 
-@nb.njit(cache=True)
-def _add_diagonal(H, tris, lo, K):
-    """``H[p] += K[t - lo, 3v:3v+3, 3v:3v+3]`` for each vertex ``p = tris[t, v]``."""
-    for k in range(K.shape[0]):
-        for v in range(3):
-            p = tris[lo + k, v]
-            for i in range(3):
-                for j in range(3):
-                    H[p, i, j] += K[k, 3 * v + i, 3 * v + j]
+@nb.njit(inline="always", cache=True)
+def add_diagonal_blocks(H, p0, p1, p2, Kt):
+    """``H[p_v] += Kt[3v:3v+3, 3v:3v+3]``: a triangle's 9x9 block's diagonal blocks into
+    ``H`` (N, 3, 3)."""
+    ps = (p0, p1, p2)
+    for v in range(3):
+        for i in range(3):
+            for j in range(3):
+                H[ps[v], i, j] += Kt[3 * v + i, 3 * v + j]
 
 
-def hessian_diagonal(tris: np.ndarray, blocks, H: np.ndarray) -> None:
-    """Add the 3x3 diagonal blocks of the per-triangle 9x9 blocks (``blocks`` as in
-    :func:`hessian_coo`) into ``H`` (N, 3, 3)."""
-    tris = np.asarray(tris, np.int64)
-    for lo in range(0, len(tris), HESSIAN_CHUNK):
-        _add_diagonal(H, tris, lo, blocks(lo, min(lo + HESSIAN_CHUNK, len(tris))))
+#: "no diagonal": the block kernels' ``H`` argument when they are to return the full blocks
+NO_DIAGONAL = np.zeros((0, 3, 3))
 
 
 class TriangleTerm(Term):
@@ -230,13 +226,14 @@ class TriangleTerm(Term):
                     want)
         return float(ebuf.sum())
 
-    def _blocks(self, pos, box):
-        """``blocks(lo, hi)`` for :func:`hessian_coo` at ``pos`` (N, 3), ``box`` (2,)."""
+    def _blocks(self, pos, box, H=NO_DIAGONAL):
+        """``blocks(lo, hi)`` for :func:`hessian_coo` at ``pos`` (N, 3), ``box`` (2,); with
+        ``H`` (N, 3, 3) the block kernel adds only the diagonal blocks into it instead."""
         pos = np.ascontiguousarray(pos, dtype=np.float64)
         box = np.asarray(box, dtype=np.float64)
         args = self._block_args()
-        return lambda lo, hi: self.block_kernel(pos, box, self.triangles, *args, lo, hi)
+        return lambda lo, hi: self.block_kernel(pos, box, self.triangles, *args, lo, hi, H)
 
     def hessian_blocks(self, pos, box, H):
         """The 3x3 diagonal blocks of :meth:`hessian_sparse`, added into ``H`` (N, 3, 3)."""
-        hessian_diagonal(self.triangles, self._blocks(pos, box), H)
+        self._blocks(pos, box, H)(0, len(self.triangles))

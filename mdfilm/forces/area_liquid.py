@@ -116,7 +116,7 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
 
 
 @nb.njit(cache=True)
-def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
+def _area_blocks(pos, box, tris, weight, kappa, lo, hi, H):
     """(hi - lo, 9, 9): positive semi-definite Hessian blocks of triangles ``lo..hi-1``
     (gamma; vertex-major dofs), ``n`` the unit normal, ``P = I - n n``, ``e_v`` the edge
     opposite vertex ``v`` (``r_2 - r_1, r_0 - r_2, r_1 - r_0``):
@@ -130,8 +130,11 @@ def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
       Laplacian and ``R_uv`` the in-plane area's ``+-R/2``, ``R x = x cross n``, on the pairs
       ``(0,1), (1,2), (2,0)``. Exact at any equilateral triangle (there ``Q``, ``dQ`` and the
       out-of-plane part of ``d^2 Q`` vanish); the terms in ``Q`` and ``dQ`` are left out.
-    The sheet edge's ``-beta |r_01|^2`` (negative semi-definite) is left out."""
-    K = np.zeros((hi - lo, 9, 9))
+    The sheet edge's ``-beta |r_01|^2`` (negative semi-definite) is left out.
+    With ``H`` (N, 3, 3) not empty: only the diagonal 3x3 blocks, added into ``H`` (the
+    returned array is then empty)."""
+    only = H.shape[0] > 0
+    K = np.zeros((0 if only else hi - lo, 9, 9))
     Lx, Ly, iLx, iLy = box_lengths(box)
     s3 = np.sqrt(3.0)
     for t in range(lo, hi):
@@ -145,6 +148,8 @@ def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
         kr = kappa / (8.0 * mm)  # kappa / (16 A)
         for u in range(3):
             for v in range(3):
+                if only and u != v:
+                    continue
                 gram = opp[u][0] * opp[v][0] + opp[u][1] * opp[v][1] + opp[u][2] * opp[v][2]
                 lap = 2.0 if u == v else -1.0
                 rot = 0.5 if v == (u + 1) % 3 else (-0.5 if u == (v + 1) % 3 else 0.0)
@@ -152,8 +157,11 @@ def _area_blocks(pos, box, tris, weight, kappa, lo, hi):
                     for j in range(3):
                         nn = n[i] * n[j]
                         proj = (1.0 if i == j else 0.0) - nn
-                        K[t - lo, 3 * u + i, 3 * v + j] = (
-                            kw * gram * nn + kr * (2.0 * lap * proj - 4.0 * s3 * rot * R[i][j]))
+                        val = kw * gram * nn + kr * (2.0 * lap * proj - 4.0 * s3 * rot * R[i][j])
+                        if only:
+                            H[tris[t, u], i, j] += val
+                        else:
+                            K[t - lo, 3 * u + i, 3 * v + j] = val
     return K
 
 

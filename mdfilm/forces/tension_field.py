@@ -29,8 +29,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, edge_vectors,
-                         gather_edges, hessian_coo, scatter_block, times_2x2)
+from ._triangles import (BLOCK, TriangleTerm, add_diagonal_blocks, box_lengths, chunk_blocks,
+                         edge_vectors, gather_edges, hessian_coo, scatter_block, times_2x2)
 from .base import Decision, LammpsRefusal
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
@@ -186,12 +186,16 @@ def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
 
 
 @nb.njit(cache=True)
-def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
+def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi, H):
     """(hi - lo, 9, 9): the Hessian blocks ``A0 [B^T C B + (gN S gN^T) (x) I_3]`` of triangles
     ``lo..hi-1`` (gamma; vertex-major dofs) — material and geometric stiffness of the
     constant-strain element, ``B`` (3, 9) = ``d(E00, E11, 2 E01)/dx`` at the current ``F``,
-    ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles."""
-    K = np.zeros((hi - lo, 9, 9))
+    ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles.
+    With ``H`` (N, 3, 3) not empty: only the diagonal 3x3 blocks, added into ``H`` (the
+    returned array is then empty)."""
+    only = H.shape[0] > 0
+    K = np.zeros((0 if only else hi - lo, 9, 9))
+    Kt = np.empty((9, 9))
     Lx, Ly, iLx, iLy = box_lengths(box)
     C = np.empty((3, 3))
     S = np.empty((2, 2))
@@ -214,9 +218,10 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
                 B[0, 3 * v + k] = gN[v, 0] * f0[k]
                 B[1, 3 * v + k] = gN[v, 1] * f0[3 + k]
                 B[2, 3 * v + k] = gN[v, 1] * f0[k] + gN[v, 0] * f0[3 + k]
-        Kt = K[t - lo]
         for i in range(9):
             for j in range(9):
+                if only and i // 3 != j // 3:
+                    continue
                 acc = 0.0
                 for p in range(3):
                     acc += B[p, i] * (C[p, 0] * B[0, j] + C[p, 1] * B[1, j] + C[p, 2] * B[2, j])
@@ -227,6 +232,10 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi):
                             + gN[v, 1] * (S[1, 0] * gN[w, 0] + S[1, 1] * gN[w, 1]))
                 for k in range(3):
                     Kt[3 * v + k, 3 * w + k] += geo
+        if only:
+            add_diagonal_blocks(H, tris[t, 0], tris[t, 1], tris[t, 2], Kt)
+        else:
+            K[t - lo] = Kt
     return K
 
 
