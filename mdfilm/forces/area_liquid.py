@@ -45,9 +45,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds
-from ._triangles import cross, edge_vectors, unit_normal
-from .base import Decision, LammpsRefusal, Term, virial_args
+from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, cross, edge_vectors,
+                         gather_edges, hessian_coo, scatter_block, unit_normal)
+from .base import Decision, LammpsRefusal
 from ..units import SQRT3
 
 #: Reference (equilateral, a = 1) triangle area
@@ -58,109 +58,114 @@ EDGE_SHARE = SQRT3 / 12.0
 DEFAULT_REGULARIZATION = 0.01
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
+@nb.njit(inline="always", cache=True, fastmath=True)
+def _area_element(G, F, j, w, beta, k8):
+    """One triangle's ``w A + (kappa/8) S/|m| - beta |r_01|^2`` (gamma = 1; the constant
+    ``-kappa A_REF`` is left to the caller) from its edge vectors ``G[:, j]``: returns the
+    energy and writes the forces on vertices 1 and 2 into ``F[:, j]``."""
+    # e01 = a, e02 = b, e12 = c
+    ax, ay, az, bx, by, bz = G[0, j], G[1, j], G[2, j], G[3, j], G[4, j], G[5, j]
+    cx, cy, cz = bx - ax, by - ay, bz - az
+    # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
+    mx, my, mz = cross(ax, ay, az, bx, by, bz)
+    m2 = mx * mx + my * my + mz * mz
+    im = 1.0 / np.sqrt(m2)
+    a2 = ax * ax + ay * ay + az * az
+    S = a2 + bx * bx + by * by + bz * bz + cx * cx + cy * cy + cz * cz
+    # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
+    um = (0.5 * w - k8 * S * im * im) * im
+    qx, qy, qz = um * mx, um * my, um * mz
+    uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
+    # -beta |e01|^2, the sheet edge's third measured on the sheet edge 0-1: 2 beta e01 on 1
+    s = 2.0 * beta
+    # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
+    F[0, j] = s * ax - (by * qz - bz * qy + uS * (ax - cx))
+    F[1, j] = s * ay - (bz * qx - bx * qz + uS * (ay - cy))
+    F[2, j] = s * az - (bx * qy - by * qx + uS * (az - cz))
+    F[3, j] = -(qy * az - qz * ay + uS * (cx + bx))
+    F[4, j] = -(qz * ax - qx * az + uS * (cy + by))
+    F[5, j] = -(qx * ay - qy * ax + uS * (cz + bz))
+    return (0.5 * w * m2 + k8 * S) * im - beta * a2
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
 def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
                        want_virial):
     """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
-    (gamma = 1).
+    (gamma = 1), blocked (:mod:`._triangles`).
 
     ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
+    ``error_model="numpy"``: no ZeroDivisionError check in the SIMD loop (a degenerate
+    triangle gives inf, as before).
     """
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    third = 1.0 / 3.0
-    a_ref = np.sqrt(3.0) / 4.0
+    Lx, Ly, iLx, iLy = box_lengths(box)
     k8 = kappa / 8.0
     for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nt)
+        lo, hi, G, F = chunk_blocks(c, nchunk, nt)
         e = 0.0
-        for t in range(lo, hi):
-            p0 = tris[t, 0]
-            p1 = tris[t, 1]
-            p2 = tris[t, 2]
-            # e01 = a, e02 = b, e12 = c
-            ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-            cx, cy, cz = bx - ax, by - ay, bz - az
-            # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
-            mx, my, mz = cross(ax, ay, az, bx, by, bz)
-            mm = np.sqrt(mx * mx + my * my + mz * mz)
-            im = 1.0 / mm
-            S = (ax * ax + ay * ay + az * az + bx * bx + by * by + bz * bz + cx * cx + cy * cy
-                 + cz * cz)
-            w = weight[t]
-            e += 0.5 * w * mm + k8 * S * im - kappa * a_ref
-            # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
-            um = (0.5 * w - k8 * S * im * im) * im
-            qx, qy, qz = um * mx, um * my, um * mz
-            uS = 2.0 * k8 * im  # dU/dS times 2 (dS/dr carries a factor 2)
-            # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
-            f1x = -(by * qz - bz * qy + uS * (ax - cx))
-            f1y = -(bz * qx - bx * qz + uS * (ay - cy))
-            f1z = -(bx * qy - by * qx + uS * (az - cz))
-            f2x = -(qy * az - qz * ay + uS * (cx + bx))
-            f2y = -(qz * ax - qx * az + uS * (cy + by))
-            f2z = -(qx * ay - qy * ax + uS * (cz + bz))
-            f0x = -f1x - f2x
-            f0y = -f1y - f2y
-            f0z = -f1z - f2z
-            beta = edge_share[t]
-            if beta != 0.0:
-                # -beta |e01|^2: the sheet edge's third, measured on the sheet edge 0-1
-                e -= beta * (ax * ax + ay * ay + az * az)
-                s = 2.0 * beta
-                f1x += s * ax
-                f1y += s * ay
-                f1z += s * az
-                f0x -= s * ax
-                f0y -= s * ay
-                f0z -= s * az
-            fbuf[c, p0, 0] += f0x
-            fbuf[c, p0, 1] += f0y
-            fbuf[c, p0, 2] += f0z
-            fbuf[c, p1, 0] += f1x
-            fbuf[c, p1, 1] += f1y
-            fbuf[c, p1, 2] += f1z
-            fbuf[c, p2, 0] += f2x
-            fbuf[c, p2, 1] += f2y
-            fbuf[c, p2, 2] += f2z
-            if want_virial:
-                # internal: W = e01 f1 + e02 f2 (relative to vertex 0), a third to each vertex
-                for p in (p0, p1, p2):
-                    add_virial(vbuf, c, p, third, ax, ay, az, f1x, f1y, f1z)
-                    add_virial(vbuf, c, p, third, bx, by, bz, f2x, f2y, f2z)
-        ebuf[c] = e
+        for t0 in range(lo, hi, BLOCK):
+            n = gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy)
+            w = weight[t0:t0 + n]  # views: no negative-index check in the SIMD loop
+            beta = edge_share[t0:t0 + n]
+            for j in range(n):  # SIMD across the block's triangles
+                e += _area_element(G, F, j, w[j], beta[j], k8)
+            scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial)
+        ebuf[c] = e - kappa * A_REF * (hi - lo)
 
 
 @nb.njit(cache=True)
-def _area_hessian_blocks(pos, box, tris, weight, kappa, H):
-    """Positive diagonal blocks: the area's exact ``w |b|^2/(4A) n n`` (b the opposite edge)
-    plus the regulariser's leading ``kappa / (4 A) I``; the sheet-edge term's small negative
-    stiffness ``-2 beta I`` is left out (a preconditioner must stay positive definite)."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for t in range(tris.shape[0]):
-        p0 = tris[t, 0]
-        p1 = tris[t, 1]
-        p2 = tris[t, 2]
-        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
+def _area_blocks(pos, box, tris, weight, kappa, lo, hi, H):
+    """(hi - lo, 9, 9): positive semi-definite Hessian blocks of triangles ``lo..hi-1``
+    (gamma; vertex-major dofs), ``n`` the unit normal, ``P = I - n n``, ``e_v`` the edge
+    opposite vertex ``v`` (``r_2 - r_1, r_0 - r_2, r_1 - r_0``):
+
+    * area: ``(w / 4A) (e_u . e_v) n n^T`` = ``w A (grad N_u . grad N_v) n n^T``, the exact
+      normal-normal part of ``w d^2A``. The rest of ``d^2A`` is the in-plane form
+      ``2 A det(grad u)`` (indefinite, zero diagonal blocks): left out;
+    * regulariser ``(kappa/16) Q / A`` with ``Q = S - 4 sqrt3 A >= 0`` (Weitzenboeck; zero
+      exactly for equilateral triangles): ``(kappa / 16A) (2 L (x) P - 4 sqrt3 R_uv)``, the
+      Hessian of the in-plane quadratic ``Q`` (PSD: ``Q >= 0``), ``L`` the triangle's graph
+      Laplacian and ``R_uv`` the in-plane area's ``+-R/2``, ``R x = x cross n``, on the pairs
+      ``(0,1), (1,2), (2,0)``. Exact at any equilateral triangle (there ``Q``, ``dQ`` and the
+      out-of-plane part of ``d^2 Q`` vanish); the terms in ``Q`` and ``dQ`` are left out.
+    The sheet edge's ``-beta |r_01|^2`` (negative semi-definite) is left out.
+    With ``H`` (N, 3, 3) not empty: only the diagonal 3x3 blocks, added into ``H`` (the
+    returned array is then empty)."""
+    only = H.shape[0] > 0
+    K = np.zeros((0 if only else hi - lo, 9, 9))
+    Lx, Ly, iLx, iLy = box_lengths(box)
+    s3 = np.sqrt(3.0)
+    for t in range(lo, hi):
+        ax, ay, az, bx, by, bz = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
+                                              Lx, Ly, iLx, iLy)
         nx, ny, nz, mm = unit_normal(ax, ay, az, bx, by, bz)
-        A = 0.5 * mm
         n = (nx, ny, nz)
-        opp = ((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2,
-               bx * bx + by * by + bz * bz, ax * ax + ay * ay + az * az)
-        verts = (p0, p1, p2)
-        for v in range(3):
-            p = verts[v]
-            k = weight[t] * opp[v] / (4.0 * A)
-            for i in range(3):
-                H[p, i, i] += kappa / (4.0 * A)
-                for j in range(3):
-                    H[p, i, j] += k * n[i] * n[j]
+        R = ((0.0, nz, -ny), (-nz, 0.0, nx), (ny, -nx, 0.0))
+        opp = ((bx - ax, by - ay, bz - az), (-bx, -by, -bz), (ax, ay, az))
+        kw = weight[t] / (2.0 * mm)  # w / (4 A)
+        kr = kappa / (8.0 * mm)  # kappa / (16 A)
+        for u in range(3):
+            for v in range(3):
+                if only and u != v:
+                    continue
+                gram = opp[u][0] * opp[v][0] + opp[u][1] * opp[v][1] + opp[u][2] * opp[v][2]
+                lap = 2.0 if u == v else -1.0
+                rot = 0.5 if v == (u + 1) % 3 else (-0.5 if u == (v + 1) % 3 else 0.0)
+                for i in range(3):
+                    for j in range(3):
+                        nn = n[i] * n[j]
+                        proj = (1.0 if i == j else 0.0) - nn
+                        val = kw * gram * nn + kr * (2.0 * lap * proj - 4.0 * s3 * rot * R[i][j])
+                        if only:
+                            H[tris[t, u], i, j] += val
+                        else:
+                            K[t - lo, 3 * u + i, 3 * v + j] = val
+    return K
 
 
-class AreaLiquid(Term):
+class AreaLiquid(TriangleTerm):
     """The liquid surface's area energy with a shape regulariser.
 
     Parameters
@@ -181,6 +186,8 @@ class AreaLiquid(Term):
 
     name = "area_liquid"
     internal = True
+    kernel = staticmethod(area_liquid_kernel)
+    block_kernel = staticmethod(_area_blocks)
 
     def __init__(self, triangles, weight, edge_share, regularization=DEFAULT_REGULARIZATION,
                  surface_tension: float = 1.0):
@@ -256,16 +263,29 @@ class AreaLiquid(Term):
                             expected='"springs" for a LAMMPS export')
 
     # ------------------------------------------------------------------ numbers
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.triangles) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        area_liquid_kernel(pos, box, self.triangles, self.weight, self.edge_share, self.kappa,
-                           fbuf, ebuf, v, want)
-        return float(ebuf.sum())
+    def _kernel_args(self):
+        return (self.weight, self.edge_share, self.kappa)
 
-    def hessian_blocks(self, pos, box, H):
-        _area_hessian_blocks(pos, box, self.triangles, self.weight, self.kappa, H)
+    def _block_args(self):
+        return (self.weight, self.kappa)
+
+    def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, vals): COO triplets (int64, int64, float64) of a symmetric positive
+        semi-definite approximation of this term's Hessian at ``pos`` (N, 3), in gamma, dof
+        ``3 i + c``, duplicates summed by the caller (:func:`_area_blocks`): per triangle the
+        area's normal-normal stiffness ``gamma w A grad N_u . grad N_v n n^T`` and the
+        regulariser's in-plane ``(kappa/16A) d^2 Q``.
+
+        Where it is exact. The dropped in-plane part of the area's Hessian is a null
+        Lagrangian: on a flat mesh the liquid's area does not change when a particle all of
+        whose triangles carry the same weight moves in the plane, so these parts cancel in
+        that particle's row and column. Hence on any flat configuration, with ``kappa = 0``,
+        the rows of all liquid particles are exact (the dropped ``-beta |r_01|^2`` acts on
+        sheet particles only); with ``kappa > 0`` they are exact on the flat equilateral
+        lattice (any scale). On a curved film the error is of order gamma times the
+        curvature's angle per triangle. The preconditioner of the Newton solver; not on the
+        force path."""
+        return hessian_coo(self.triangles, self._blocks(pos, box))
 
     def omega2_bound(self):
         """Gershgorin on the equilateral reference: per vertex the area's out-of-plane block is

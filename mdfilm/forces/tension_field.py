@@ -29,9 +29,9 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import add_virial, chunk_bounds
-from ._triangles import edge_vectors, unit_normal
-from .base import Decision, LammpsRefusal, Term, virial_args
+from ._triangles import (BLOCK, TriangleTerm, add_diagonal_blocks, box_lengths, chunk_blocks,
+                         edge_vectors, gather_edges, hessian_coo, scatter_block, times_2x2)
+from .base import Decision, LammpsRefusal
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
 NU = 1.0 / 3.0
@@ -39,81 +39,74 @@ NU = 1.0 / 3.0
 
 @nb.njit(inline="always", cache=True, fastmath=True)
 def _relaxed_stress(a, b, c, lam, mu, Y, nu):
-    """(W, S00, S01, S11) of the relaxed StVK energy for Green strain ``[[a, b], [b, c]]``."""
+    """(W, S00, S01, S11) of the relaxed StVK energy for Green strain ``[[a, b], [b, c]]``.
+
+    Branch-free (both candidates computed, then selected) so that the blocked kernel's loop
+    vectorises."""
     m = 0.5 * (a + c)
     h = 0.5 * (a - c)
     d = np.sqrt(h * h + b * b)
     e1 = m + d
     e2 = m - d
-    if e1 <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    if e2 >= -nu * e1:
-        tr = a + c
-        W = 0.5 * lam * tr * tr + mu * (a * a + 2.0 * b * b + c * c)
-        return W, lam * tr + 2.0 * mu * a, 2.0 * mu * b, lam * tr + 2.0 * mu * c
-    s = Y * e1 / (e1 - e2)  # Y e1 P1, P1 = (E - e2 I)/(e1 - e2)
-    return 0.5 * Y * e1 * e1, s * (a - e2), s * b, s * (c - e2)
+    taut = e2 >= -nu * e1
+    wrinkled = (e1 > 0.0) & (e2 < -nu * e1)
+    on = 1.0 if e1 > 0.0 else 0.0  # slack (e1 <= 0): no energy, no stress
+    tr = a + c
+    # wrinkled: Y e1 P1, P1 = (E - e2 I)/(e1 - e2), e1 - e2 > 0 there (e2 < -nu e1 < 0 < e1);
+    # elsewhere the unused quotient is kept finite (e1 = e2 < 0, isotropic compression, is
+    # neither taut nor wrinkled)
+    s = Y * e1 / (e1 - e2 if wrinkled else 1.0)
+    W = 0.5 * lam * tr * tr + mu * (a * a + 2.0 * b * b + c * c) if taut else 0.5 * Y * e1 * e1
+    s00 = lam * tr + 2.0 * mu * a if taut else s * (a - e2)
+    s01 = 2.0 * mu * b if taut else s * b
+    s11 = lam * tr + 2.0 * mu * c if taut else s * (c - e2)
+    return on * W, on * s00, on * s01, on * s11
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def tension_field_kernel(pos, box, tris, dinv, area0, lam, mu, Y, nu, fbuf, ebuf, vbuf,
-                         want_virial):
-    """Relaxed StVK per triangle; ``dinv`` (nt, 4) is ``D^-1`` row-major, ``area0`` (nt,)."""
+@nb.njit(inline="always", cache=True, fastmath=True)
+def _tf_element(G, F, j, d00, d01, d10, d11, A0, lam, mu, Y, nu):
+    """One triangle's relaxed StVK energy ``A0 W`` from its edge vectors ``G[:, j]`` (``G``
+    the 3x2 matrix of them) and ``D^-1 = [[d00, d01], [d10, d11]]``; writes the forces on
+    vertices 1 and 2 into ``F[:, j]`` (zero when slack)."""
+    g1x, g1y, g1z, g2x, g2y, g2z = G[0, j], G[1, j], G[2, j], G[3, j], G[4, j], G[5, j]
+    # F = G D^-1: columns f0, f1
+    f0x, f0y, f0z, f1x, f1y, f1z = times_2x2(g1x, g1y, g1z, g2x, g2y, g2z, d00, d01, d10, d11)
+    ea = 0.5 * (f0x * f0x + f0y * f0y + f0z * f0z - 1.0)
+    eb = 0.5 * (f0x * f1x + f0y * f1y + f0z * f1z)
+    ec = 0.5 * (f1x * f1x + f1y * f1y + f1z * f1z - 1.0)
+    W, s00, s01, s11 = _relaxed_stress(ea, eb, ec, lam, mu, Y, nu)
+    # P = F S (3x2), dU/dG = A0 P D^-T: the forces on vertices 1 and 2 are -A0 (P D^-T)
+    q0x, q0y, q0z, q1x, q1y, q1z = times_2x2(f0x, f0y, f0z, f1x, f1y, f1z, s00, s01, s01, s11)
+    fax, fay, faz, fbx, fby, fbz = times_2x2(q0x, q0y, q0z, q1x, q1y, q1z, d00, d10, d01, d11)
+    F[0, j] = -A0 * fax
+    F[1, j] = -A0 * fay
+    F[2, j] = -A0 * faz
+    F[3, j] = -A0 * fbx
+    F[4, j] = -A0 * fby
+    F[5, j] = -A0 * fbz
+    return A0 * W
+
+
+@nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def tension_field_kernel(pos, box, tris, ref, lam, mu, Y, nu, fbuf, ebuf, vbuf, want_virial):
+    """Relaxed StVK per triangle, blocked (:mod:`._triangles`). ``ref`` (5, nt): the rows
+    ``D^-1_00, D^-1_01, D^-1_10, D^-1_11, A0`` (structure of arrays: the SIMD loop reads them
+    with unit stride). ``error_model="numpy"``: numba's ZeroDivisionError check would keep
+    the element loop scalar (no quotient here can divide by zero)."""
     nchunk = fbuf.shape[0]
     nt = tris.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    third = 1.0 / 3.0
+    Lx, Ly, iLx, iLy = box_lengths(box)
     for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nt)
+        lo, hi, G, F = chunk_blocks(c, nchunk, nt)
         e = 0.0
-        for t in range(lo, hi):
-            p0 = tris[t, 0]
-            p1 = tris[t, 1]
-            p2 = tris[t, 2]
-            g1x, g1y, g1z, g2x, g2y, g2z = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-            d00, d01, d10, d11 = dinv[t, 0], dinv[t, 1], dinv[t, 2], dinv[t, 3]
-            # F = G D^-1: columns f0, f1
-            f0x = g1x * d00 + g2x * d10
-            f0y = g1y * d00 + g2y * d10
-            f0z = g1z * d00 + g2z * d10
-            f1x = g1x * d01 + g2x * d11
-            f1y = g1y * d01 + g2y * d11
-            f1z = g1z * d01 + g2z * d11
-            ea = 0.5 * (f0x * f0x + f0y * f0y + f0z * f0z - 1.0)
-            eb = 0.5 * (f0x * f1x + f0y * f1y + f0z * f1z)
-            ec = 0.5 * (f1x * f1x + f1y * f1y + f1z * f1z - 1.0)
-            W, s00, s01, s11 = _relaxed_stress(ea, eb, ec, lam, mu, Y, nu)
-            A0 = area0[t]
-            e += A0 * W
-            if W == 0.0:
-                continue
-            # P = F S (3x2), dU/dG = A0 P D^-T
-            q0x = f0x * s00 + f1x * s01
-            q0y = f0y * s00 + f1y * s01
-            q0z = f0z * s00 + f1z * s01
-            q1x = f0x * s01 + f1x * s11
-            q1y = f0y * s01 + f1y * s11
-            q1z = f0z * s01 + f1z * s11
-            fax = -A0 * (q0x * d00 + q1x * d01)  # on p1
-            fay = -A0 * (q0y * d00 + q1y * d01)
-            faz = -A0 * (q0z * d00 + q1z * d01)
-            fbx = -A0 * (q0x * d10 + q1x * d11)  # on p2
-            fby = -A0 * (q0y * d10 + q1y * d11)
-            fbz = -A0 * (q0z * d10 + q1z * d11)
-            fbuf[c, p1, 0] += fax
-            fbuf[c, p1, 1] += fay
-            fbuf[c, p1, 2] += faz
-            fbuf[c, p2, 0] += fbx
-            fbuf[c, p2, 1] += fby
-            fbuf[c, p2, 2] += fbz
-            fbuf[c, p0, 0] -= fax + fbx
-            fbuf[c, p0, 1] -= fay + fby
-            fbuf[c, p0, 2] -= faz + fbz
-            if want_virial:
-                for p in (p0, p1, p2):
-                    add_virial(vbuf, c, p, third, g1x, g1y, g1z, fax, fay, faz)
-                    add_virial(vbuf, c, p, third, g2x, g2y, g2z, fbx, fby, fbz)
+        for t0 in range(lo, hi, BLOCK):
+            n = gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy)
+            # 1-D views (unit stride known to numba, no negative-index check: SIMD loads)
+            d00, d01 = ref[0][t0:t0 + n], ref[1][t0:t0 + n]
+            d10, d11, a0 = ref[2][t0:t0 + n], ref[3][t0:t0 + n], ref[4][t0:t0 + n]
+            for j in range(n):  # SIMD across the block's triangles
+                e += _tf_element(G, F, j, d00[j], d01[j], d10[j], d11[j], a0[j], lam, mu, Y, nu)
+            scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial)
         ebuf[c] = e
 
 
@@ -134,7 +127,7 @@ def reference_geometry(positions, box, triangles):
 
 def reference_stiffness(youngs_2d: float) -> np.ndarray:
     """The 6x6 in-plane stiffness matrix ``A0 B^T C B`` of the equilateral reference triangle
-    (linear, taut StVK with lambda = mu = 3Y/8) — for the omega bound and the preconditioner."""
+    (linear, taut StVK with lambda = mu = 3Y/8) — for the omega bound."""
     lam = mu = 3.0 * youngs_2d / 8.0
     X = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3.0) / 2.0]])
     A0 = np.sqrt(3.0) / 4.0
@@ -152,27 +145,101 @@ def reference_stiffness(youngs_2d: float) -> np.ndarray:
 
 
 @nb.njit(cache=True)
-def _tf_hessian_blocks(pos, box, tris, kdiag, H):
-    """Per vertex ``kdiag (I - n n)``: the reference element's in-plane diagonal stiffness in
-    the triangle's current plane (an estimate: exact for a taut, untilted, unstrained
-    element; the tension's out-of-plane stiffness, of order gamma << Y, is left out)."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for t in range(tris.shape[0]):
-        p0 = tris[t, 0]
-        p1 = tris[t, 1]
-        p2 = tris[t, 2]
-        ax, ay, az, bx, by, bz = edge_vectors(pos, p0, p1, p2, Lx, Ly, iLx, iLy)
-        nx, ny, nz, _ = unit_normal(ax, ay, az, bx, by, bz)
-        n = (nx, ny, nz)
-        for p in (p0, p1, p2):
-            for i in range(3):
-                H[p, i, i] += kdiag
-                for j in range(3):
-                    H[p, i, j] -= kdiag * n[i] * n[j]
+def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
+    """Fill ``C`` (3, 3), the tangent ``d^2 W / dE^2`` in Voigt form (``E00, E11, 2 E01``),
+    and ``S`` (2, 2), the stress ``dW/dE``, of the relaxed StVK energy at Green strain
+    ``[[a, b], [b, c]]`` (units of ``Y``); return False (both zero) when slack.
+
+    Taut: StVK's ``C``. Wrinkled (``W = Y e1^2 / 2``, ``e1`` the major eigenvalue, ``v1, v2``
+    the eigenvectors): ``d^2 W = Y (v1.dE.v1)^2 + Y e1 d^2 e1`` with ``d^2 e1 = v1.d^2E.v1 +
+    2 (v1.dE.v2)^2 / (e1 - e2)``; the first two terms are ``C``, the third goes with ``S``.
+    Both are positive semi-definite (in the taut regime ``S`` is too: both principal
+    stresses >= 0), so the element Hessian below is exact and PSD in every regime."""
+    m = 0.5 * (a + c)
+    h = 0.5 * (a - c)
+    d = np.sqrt(h * h + b * b)
+    e1 = m + d
+    e2 = m - d
+    C[:] = 0.0
+    S[:] = 0.0
+    if e1 <= 0.0:
+        return False
+    if e2 >= -nu * e1:
+        tr = a + c
+        C[0, 0] = C[1, 1] = lam + 2.0 * mu
+        C[0, 1] = C[1, 0] = lam
+        C[2, 2] = mu
+        S[0, 0] = lam * tr + 2.0 * mu * a
+        S[0, 1] = S[1, 0] = 2.0 * mu * b
+        S[1, 1] = lam * tr + 2.0 * mu * c
+        return True
+    g = 1.0 / (e1 - e2)  # > 0: e2 < -nu e1 < 0 < e1
+    p00, p01, p11 = (a - e2) * g, b * g, (c - e2) * g  # P1 = v1 v1^T
+    S[0, 0], S[0, 1], S[1, 0], S[1, 1] = Y * e1 * p00, Y * e1 * p01, Y * e1 * p01, Y * e1 * p11
+    va = (p00, p11, p01)  # v1.dE.v1 = va . eps
+    vb = (-p01, p01, 0.5 * (p00 - p11))  # v1.dE.v2 = vb . eps
+    k2 = 2.0 * Y * e1 * g
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = Y * va[i] * va[j] + k2 * vb[i] * vb[j]
+    return True
 
 
-class TensionField(Term):
+@nb.njit(cache=True)
+def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi, H):
+    """(hi - lo, 9, 9): the Hessian blocks ``A0 [B^T C B + (gN S gN^T) (x) I_3]`` of triangles
+    ``lo..hi-1`` (gamma; vertex-major dofs) — material and geometric stiffness of the
+    constant-strain element, ``B`` (3, 9) = ``d(E00, E11, 2 E01)/dx`` at the current ``F``,
+    ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles.
+    With ``H`` (N, 3, 3) not empty: only the diagonal 3x3 blocks, added into ``H`` (the
+    returned array is then empty)."""
+    only = H.shape[0] > 0
+    K = np.zeros((0 if only else hi - lo, 9, 9))
+    Kt = np.empty((9, 9))
+    Lx, Ly, iLx, iLy = box_lengths(box)
+    C = np.empty((3, 3))
+    S = np.empty((2, 2))
+    gN = np.empty((3, 2))
+    B = np.empty((3, 9))
+    for t in range(lo, hi):
+        g1x, g1y, g1z, g2x, g2y, g2z = edge_vectors(pos, tris[t, 0], tris[t, 1], tris[t, 2],
+                                                    Lx, Ly, iLx, iLy)
+        d00, d01, d10, d11, A0 = ref[0, t], ref[1, t], ref[2, t], ref[3, t], ref[4, t]
+        f0 = times_2x2(g1x, g1y, g1z, g2x, g2y, g2z, d00, d01, d10, d11)  # F's two columns
+        ea = 0.5 * (f0[0] * f0[0] + f0[1] * f0[1] + f0[2] * f0[2] - 1.0)
+        eb = 0.5 * (f0[0] * f0[3] + f0[1] * f0[4] + f0[2] * f0[5])
+        ec = 0.5 * (f0[3] * f0[3] + f0[4] * f0[4] + f0[5] * f0[5] - 1.0)
+        if not _tf_tangent(ea, eb, ec, lam, mu, Y, nu, C, S):
+            continue
+        gN[1, 0], gN[1, 1], gN[2, 0], gN[2, 1] = d00, d01, d10, d11
+        gN[0, 0], gN[0, 1] = -d00 - d10, -d01 - d11
+        for v in range(3):
+            for k in range(3):
+                B[0, 3 * v + k] = gN[v, 0] * f0[k]
+                B[1, 3 * v + k] = gN[v, 1] * f0[3 + k]
+                B[2, 3 * v + k] = gN[v, 1] * f0[k] + gN[v, 0] * f0[3 + k]
+        for i in range(9):
+            for j in range(9):
+                if only and i // 3 != j // 3:
+                    continue
+                acc = 0.0
+                for p in range(3):
+                    acc += B[p, i] * (C[p, 0] * B[0, j] + C[p, 1] * B[1, j] + C[p, 2] * B[2, j])
+                Kt[i, j] = A0 * acc
+        for v in range(3):
+            for w in range(3):
+                geo = A0 * (gN[v, 0] * (S[0, 0] * gN[w, 0] + S[0, 1] * gN[w, 1])
+                            + gN[v, 1] * (S[1, 0] * gN[w, 0] + S[1, 1] * gN[w, 1]))
+                for k in range(3):
+                    Kt[3 * v + k, 3 * w + k] += geo
+        if only:
+            add_diagonal_blocks(H, tris[t, 0], tris[t, 1], tris[t, 2], Kt)
+        else:
+            K[t - lo] = Kt
+    return K
+
+
+class TensionField(TriangleTerm):
     """Relaxed (tension-field) StVK membrane on the sheet's triangles.
 
     Parameters
@@ -189,11 +256,15 @@ class TensionField(Term):
 
     name = "tension_field"
     internal = True
+    kernel = staticmethod(tension_field_kernel)
+    block_kernel = staticmethod(_tf_blocks)
 
     def __init__(self, triangles, dinv, area0, youngs_2d: float):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.dinv = np.ascontiguousarray(dinv, dtype=np.float64)
         self.area0 = np.ascontiguousarray(area0, dtype=np.float64)
+        #: (5, nt): dinv's four columns and area0 as rows, for the kernel
+        self._ref = np.ascontiguousarray(np.vstack([self.dinv.T, self.area0[None]]))
         self.youngs_2d = float(youngs_2d)
         self.lam = self.mu = 3.0 * self.youngs_2d / 8.0
 
@@ -225,18 +296,23 @@ class TensionField(Term):
                             "film.model = 'lattice'", key="film.model", value="tension_field",
                             expected='"lattice" for a LAMMPS export')
 
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.triangles) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        tension_field_kernel(pos, box, self.triangles, self.dinv, self.area0, self.lam,
-                             self.mu, self.youngs_2d, NU, fbuf, ebuf, v, want)
-        return float(ebuf.sum())
+    def _kernel_args(self):
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
 
-    def hessian_blocks(self, pos, box, H):
-        K = reference_stiffness(self.youngs_2d)
-        kdiag = 0.5 * float(K[0, 0] + K[1, 1])  # vertex 0's 2x2 block is isotropic by symmetry
-        _tf_hessian_blocks(pos, box, self.triangles, kdiag, H)
+    def _block_args(self):
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
+
+    def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, vals): COO triplets (int64, int64, float64) of this term's Hessian
+        ``d^2U/dx dx`` at ``pos`` (N, 3), in gamma (``gamma a^2 / a^2``), dof ``3 i + c``,
+        duplicates summed by the caller. Exact (not an approximation) and positive
+        semi-definite in every regime: per triangle the material stiffness ``A0 B^T C B`` at
+        the current deformation gradient plus the geometric stiffness ``A0 (gN S gN^T) I_3``,
+        whose stress is never compressive (the relaxed energy is convex in ``F``); slack
+        triangles contribute nothing (:func:`_tf_tangent`). Only on a regime boundary (the
+        energy is C^1, not C^2 there) is it one of the two one-sided Hessians.
+        The preconditioner of the Newton solver; not on the force path."""
+        return hessian_coo(self.triangles, self._blocks(pos, box))
 
     @classmethod
     def omega2_of(cls, params):
