@@ -2,11 +2,13 @@
 
 Adding a term is one module and one registry line: write ``forces/<name>.py`` with a
 :class:`~mdfilm.forces.base.Term` subclass that implements the whole interface (``decide``,
-``build``, ``compute``, ``omega2_bound``/``omega2_of``, ``hessian_blocks``, ``lammps``) and
-add it to the ``register`` loop below. Nothing else changes: the scene decides and builds the
-registered terms in the registry's order (the evaluation order and the order of the
-``e_<term>`` columns), the system sums their ``omega^2`` bounds, the preconditioner their
-Hessian blocks, and the LAMMPS export asks each one for its lines or its refusal.
+``build``, ``compute``, ``omega2_bound``/``omega2_of``, ``hessian_blocks``,
+``hessian_sparse``, ``lammps``) and add it to the ``register`` loop below. Nothing else
+changes: the scene decides and builds the registered terms in the registry's order (the
+evaluation order and the order of the ``e_<term>`` columns), the system sums their
+``omega^2`` bounds, the block-Jacobi preconditioner their diagonal Hessian blocks, the Newton
+solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`) their sparse Hessians, and the
+LAMMPS export asks each one for its lines or its refusal.
 ``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
 """
 from .area_liquid import AreaLiquid

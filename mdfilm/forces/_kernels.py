@@ -120,25 +120,3 @@ def zero3(buf):
 
 
 DUMMY_VIRIAL = np.zeros((1, 1, 6))
-
-
-@nb.njit(cache=True)
-def bond_hessian(H, pos, box, bonds, k, r0, kt_floor):
-    """Diagonal Hessian blocks of harmonic bonds ``k/2 (r - r0)^2`` into ``H`` (N, 3, 3):
-    ``k`` along the bond, the tension ``k (1 - r0/r)`` (at least ``kt_floor``) across it; a
-    zero rest length gives ``k I``."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for b in range(bonds.shape[0]):
-        i = bonds[b, 0]
-        j = bonds[b, 1]
-        dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        if r0 > 0.0 and r > 0.0:
-            kt = max(k * (1.0 - r0 / r), kt_floor)
-            ex, ey, ez = dx / r, dy / r, dz / r
-            add_bond_block(H, i, k, kt, ex, ey, ez)
-            add_bond_block(H, j, k, kt, ex, ey, ez)
-        else:
-            add_block(H, i, k, k, k, 0.0, 0.0, 0.0)
-            add_block(H, j, k, k, k, 0.0, 0.0, 0.0)

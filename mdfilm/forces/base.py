@@ -10,7 +10,10 @@ term is one module and one registry line (:mod:`mdfilm.forces`):
 * :meth:`Term.omega2_bound` — its contribution to ``omega_max^2``, the only place such a bound
   is computed (:meth:`Term.omega2_of` is the same bound from the scene's numbers, before
   anything is built: for the config's check and the LAMMPS export);
-* :meth:`Term.hessian_blocks` — its 3x3 diagonal Hessian blocks (the preconditioner);
+* :meth:`Term.hessian_blocks` — its 3x3 diagonal Hessian blocks (the block-Jacobi
+  preconditioner, :mod:`mdfilm.precondition`);
+* :meth:`Term.hessian_sparse` — a sparse positive semi-definite approximation of its whole
+  Hessian (the Newton solver's preconditioner, :mod:`mdfilm.hessian`);
 * :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`.
 
 The base class raises :class:`NotImplementedError` for each of them: a term that lacks one is
@@ -131,6 +134,15 @@ class Term:
         ``pos`` into ``H`` (N, 3, 3). Exact or a positive estimate (a preconditioner only has
         to be close); never negative-definite."""
         raise NotImplementedError(f"{type(self).__name__}.hessian_blocks")
+
+    def hessian_sparse(self, pos: np.ndarray, box: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rows, cols, vals): COO triplets (int64, int64, float64) of a symmetric positive
+        semi-definite approximation of this term's Hessian d^2U/dx dx at ``pos`` (N, 3),
+        reduced units (gamma), dof index 3*i + c; duplicates allowed (they are summed).
+        Exact where the term's true Hessian is PSD; indefinite parts clipped (documented per
+        term). The preconditioner of the Newton solver (mdfilm/hessian.py, mdfilm/newton.py)."""
+        raise NotImplementedError(f"{type(self).__name__}.hessian_sparse")
 
     def params(self) -> dict:
         """Parameters for logs, checkpoints and exports (reduced units)."""

@@ -12,6 +12,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
+from ._hessian import EMPTY
 from ._kernels import SQRT3, add_block, chunk_bounds, cross, pair_vector
 from .base import Decision, LammpsPart, Term, forced, virial_args
 
@@ -92,6 +93,16 @@ def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
         ebuf[c] = e
 
 
+@nb.njit(inline="always", cache=True)
+def _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy):
+    """``m = (r_j - r_i) x (r_k - r_i)`` of hinge ``h``'s first triangle, and ``|m|``."""
+    i = hinges[h, 0]
+    ax, ay, az = pair_vector(pos, i, hinges[h, 1], Lx, Ly, iLx, iLy)
+    bx, by, bz = pair_vector(pos, i, hinges[h, 2], Lx, Ly, iLx, iLy)
+    mx, my, mz = cross(ax, ay, az, bx, by, bz)
+    return mx, my, mz, np.sqrt(mx * mx + my * my + mz * mz)
+
+
 @nb.njit(cache=True)
 def bending_hessian(H, pos, box, hinges, C):
     """Out-of-plane estimate of each hinge's diagonal blocks: ``theta ~ g . dz`` with
@@ -101,19 +112,43 @@ def bending_hessian(H, pos, box, hinges, C):
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     c = C * 4.0 / 3.0
     for h in range(hinges.shape[0]):
-        i = hinges[h, 0]
-        j = hinges[h, 1]
-        k = hinges[h, 2]
-        ax, ay, az = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-        bx, by, bz = pair_vector(pos, i, k, Lx, Ly, iLx, iLy)
-        nx, ny, nz = cross(ax, ay, az, bx, by, bz)
-        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz, nn = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
         if nn == 0.0:
             continue
         nx, ny, nz = nx / nn, ny / nn, nz / nn
         for q in range(4):
             add_block(H, hinges[h, q], c * nx * nx, c * ny * ny, c * nz * nz, c * nx * ny,
                       c * nx * nz, c * ny * nz)
+
+
+@nb.njit(cache=True)
+def bending_sparse(pos, box, hinges, C):
+    """(rows, cols, vals), 144 a hinge: the flat hinge's rank-one stiffness
+    ``C (4/3) g g^T (x) n n^T`` with ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` (``theta ~
+    g . dz (2/sqrt(3))``; ``n`` the first triangle's normal): exact for a flat equilateral
+    hinge, positive semi-definite everywhere."""
+    nh = hinges.shape[0]
+    rows = np.empty(144 * nh, np.int64)
+    cols = np.empty(144 * nh, np.int64)
+    vals = np.empty(144 * nh)
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    sign = np.array([1.0, -1.0, -1.0, 1.0])
+    c = C * 4.0 / 3.0
+    at = 0
+    for h in range(nh):
+        mx, my, mz, mm = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
+        n = (mx / mm, my / mm, mz / mm)
+        for p in range(4):
+            for q in range(4):
+                s = c * sign[p] * sign[q]
+                for a in range(3):
+                    for b in range(3):
+                        rows[at] = 3 * hinges[h, p] + a
+                        cols[at] = 3 * hinges[h, q] + b
+                        vals[at] = s * n[a] * n[b]
+                        at += 1
+    return rows, cols, vals
 
 
 class Bending(Term):
@@ -184,6 +219,11 @@ class Bending(Term):
     def hessian_blocks(self, pos, box, H):
         if self.C > 0:
             bending_hessian(H, pos, box, self.hinges, self.C)
+
+    def hessian_sparse(self, pos, box):
+        if self.C <= 0 or len(self.hinges) == 0:
+            return EMPTY
+        return bending_sparse(pos, box, self.hinges, self.C)
 
     def params(self):
         return {"bending_modulus": self.bending_modulus, "C": self.C,

@@ -18,7 +18,8 @@ import numpy as np
 from numba import prange
 
 from ..neighbors import NeighborList
-from ._kernels import add_bond_block, chunk_bounds, pair_vector, scatter_pair
+from ._hessian import central_diagonal, central_triplets, pair_directions
+from ._kernels import chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 #: ``[physics] contact = "auto"`` runs contact when ``delta_max >= CONTACT_DEPTH l_curv``:
@@ -28,21 +29,15 @@ CONTACT_DEPTH = 1.0
 
 
 @nb.njit(cache=True)
-def contact_hessian(H, pos, box, pairs, kn):
-    """Normal stiffness ``kn e e^T`` of every listed pair (inside the cut-off or not: it may
-    come into contact before the next rebuild)."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for b in range(pairs.shape[0]):
-        i = pairs[b, 0]
-        j = pairs[b, 1]
-        dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        if r == 0.0:
-            continue
-        ex, ey, ez = dx / r, dy / r, dz / r
-        add_bond_block(H, i, kn, 0.0, ex, ey, ez)
-        add_bond_block(H, j, kn, 0.0, ex, ey, ez)
+def contact_stiffness(r, Kc, rc):
+    """Normal stiffness (n,) ``U'' = -K_c (pi/r_c) cos(pi r / r_c)`` of pairs at distances
+    ``r`` (n,), clipped at zero (the soft potential's ``U''`` is negative inside
+    ``r_c / 2``); zero outside ``(0, r_c)``. ``gamma``."""
+    kn = np.zeros(r.shape[0])
+    for b in range(r.shape[0]):
+        if 0.0 < r[b] < rc:
+            kn[b] = max(-Kc * np.pi / rc * np.cos(np.pi * r[b] / rc), 0.0)
+    return kn
 
 
 @nb.njit(parallel=True, cache=True)
@@ -148,8 +143,21 @@ class Contact(Term):
         return self.bound(self.strength, self.cutoff)
 
     def hessian_blocks(self, pos, box, H):
+        # the largest normal stiffness pi K_c / r_c on every listed pair (inside the cut-off
+        # or not: it may come into contact before the next rebuild)
         self.nlist.update(pos)
-        contact_hessian(H, pos, box, self.nlist.pairs, np.pi * self.strength / self.cutoff)
+        pairs = self.nlist.pairs
+        E, _ = pair_directions(pos, box, pairs)
+        central_diagonal(H, pairs, E, np.full(len(pairs), np.pi * self.strength / self.cutoff),
+                         np.zeros(len(pairs)))
+
+    def hessian_sparse(self, pos, box):
+        # the pairs' normal stiffness clipped at zero; the transverse U'/r (< 0) dropped
+        self.nlist.update(pos)
+        pairs = self.nlist.pairs
+        E, r = pair_directions(pos, box, pairs)
+        return central_triplets(pairs, E, contact_stiffness(r, self.strength, self.cutoff),
+                                np.zeros(len(pairs)))
 
     def params(self):
         return {"strength": self.strength, "cutoff": self.cutoff, "skin": self.nlist.skin}

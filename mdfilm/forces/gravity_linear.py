@@ -155,6 +155,10 @@ class GravityLinear(Term):
     def hessian_blocks(self, pos, box, H):
         z_hessian(H, self.members, self.kg)
 
+    def hessian_sparse(self, pos, box):
+        dof = 3 * self.members + 2  # exact: k_g on each member's zz
+        return dof, dof.copy(), np.full(len(dof), self.kg)
+
     def params(self):
         return {"weight_density": self.weight_density, "k": self.kg,
                 "n_members": len(self.members)}

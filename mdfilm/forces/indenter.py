@@ -13,6 +13,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
+from ._hessian import block_triplets
 from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
 from .base import Decision, LammpsPart, Term, virial_args
 
@@ -22,11 +23,13 @@ MIN_INDENTER_RADIUS = 2.0
 
 
 @nb.njit(cache=True)
-def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin):
-    """Diagonal blocks of the sphere: exact for the particles inside (``2 K p`` along the
-    radius, ``K p^2 / r`` across); particles within ``margin`` of it get at least the normal
-    stiffness ``k_floor`` (they may enter it before the next rebuild, and a light particle
-    meeting the stiff sphere would blow up)."""
+def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin, transverse):
+    """Diagonal blocks of the sphere into ``H`` (N, 3, 3), ``gamma``: for the particles
+    inside, ``2 K p`` along the radius (exact) and ``transverse K p^2 / r`` across (the exact
+    transverse stiffness is ``-K p^2 / r``: ``transverse`` = 1 takes its size, 0 clips it);
+    particles within ``margin`` of it get at least the normal stiffness ``k_floor`` (they
+    may enter it before the next rebuild, and a light particle meeting the stiff sphere
+    would blow up)."""
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     Rm = R + margin
@@ -40,7 +43,8 @@ def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin):
         if r >= Rm or r == 0.0:
             continue
         p = max(R - r, 0.0)
-        add_bond_block(H, i, max(2.0 * K * p, k_floor), K * p * p / r, dx / r, dy / r, dz / r)
+        add_bond_block(H, i, max(2.0 * K * p, k_floor), transverse * (K * p * p / r), dx / r,
+                       dy / r, dz / r)
 
 
 @nb.njit(inline="always", cache=True)
@@ -180,7 +184,16 @@ class Indenter(Term):
         # normal stiffness of a particle carrying the current reaction (at least 1e-3)
         k_floor = 2.0 * np.sqrt(self.stiffness * max(abs(self.force), 1e-3))
         indenter_hessian(H, pos, box, self.cx, self.cy, self.cz, self.radius, self.stiffness,
-                         k_floor, 1.0)
+                         k_floor, 1.0, 1.0)
+
+    def hessian_sparse(self, pos, box):
+        # exact normal stiffness 2 K p of each particle inside; the transverse -K p^2/r
+        # clipped at zero
+        H = np.zeros((len(pos), 3, 3))
+        indenter_hessian(H, pos, box, self.cx, self.cy, self.cz, self.radius, self.stiffness,
+                         0.0, 0.0, 0.0)
+        inside = np.flatnonzero(H.any(axis=(1, 2)))
+        return block_triplets(inside, H[inside])
 
     def params(self):
         return {"radius": self.radius, "stiffness": self.stiffness, "depth": self.depth,

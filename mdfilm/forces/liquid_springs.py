@@ -10,7 +10,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
+from ._hessian import bond_hessian_blocks, bond_hessian_sparse
+from ._kernels import SQRT3, chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 
@@ -98,7 +99,10 @@ class LiquidSprings(Term):
         return self.bound(self.k) if len(self.bonds) else 0.0
 
     def hessian_blocks(self, pos, box, H):
-        bond_hessian(H, pos, box, self.bonds, self.k, 0.0, 0.0)  # zero rest length: k I
+        bond_hessian_blocks(H, pos, box, self.bonds, self.k, 0.0, 0.0)  # zero rest length: k I
+
+    def hessian_sparse(self, pos, box):
+        return bond_hessian_sparse(pos, box, self.bonds, self.k, 0.0)  # exact: k I per spring
 
     def params(self):
         return {"surface_tension": self.surface_tension, "k": self.k, "n_bonds": len(self.bonds)}

@@ -11,7 +11,8 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ._kernels import SQRT3, bond_hessian, chunk_bounds, pair_vector, scatter_pair
+from ._hessian import bond_hessian_blocks, bond_hessian_sparse
+from ._kernels import SQRT3, chunk_bounds, pair_vector, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
@@ -120,7 +121,11 @@ class Stretch(Term):
         return self.bound(self.k) if len(self.bonds) else 0.0
 
     def hessian_blocks(self, pos, box, H):
-        bond_hessian(H, pos, box, self.bonds, self.k, self.rest_length, TRANSVERSE_FLOOR)
+        bond_hessian_blocks(H, pos, box, self.bonds, self.k, self.rest_length, TRANSVERSE_FLOOR)
+
+    def hessian_sparse(self, pos, box):
+        # exact for tensile bonds; a compressed bond's transverse stiffness clipped at zero
+        return bond_hessian_sparse(pos, box, self.bonds, self.k, self.rest_length)
 
     def params(self):
         return {"youngs_2d": self.youngs_2d, "k": self.k, "rest_length": self.rest_length,

@@ -104,16 +104,17 @@ def _volume(pos, box, tris):
 
 
 @nb.njit(cache=True)
-def tilted_hessian(H, pos, box, tris, rg):
-    """zz blocks ``rho g |A| / 9`` per triangle and vertex (``d f_z / dz`` of
-    ``f_z = -(1/3) rho g A zbar``); the in-plane part is second order in z."""
+def zz_stiffness(pos, box, tris, rg):
+    """``rho g |A| / 9`` per triangle (nt,), ``gamma``: ``d f_z / dz`` of each vertex of
+    ``f_z = -(1/3) rho g A zbar`` with respect to each vertex (the in-plane part of the
+    Hessian is second order in z)."""
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    w = np.empty(tris.shape[0])
     for t in range(tris.shape[0]):
         x2, y2, x3, y3 = triangle_xy(pos, tris[t, 0], tris[t, 1], tris[t, 2], Lx, Ly, iLx, iLy)
-        A = abs(signed_area(x2, y2, x3, y3))
-        for q in range(3):
-            H[tris[t, q], 2, 2] += rg * A / 9.0
+        w[t] = rg * abs(signed_area(x2, y2, x3, y3)) / 9.0
+    return w
 
 
 class TiltedGravity(Term):
@@ -187,7 +188,17 @@ class TiltedGravity(Term):
         return float(self.bound(self.weight_density))
 
     def hessian_blocks(self, pos, box, H):
-        tilted_hessian(H, pos, box, self.triangles, self.weight_density)
+        # zz blocks rho g |A| / 9 per triangle and vertex
+        w = zz_stiffness(pos, box, self.triangles, self.weight_density)
+        np.add.at(H[:, 2, 2], self.triangles.ravel(), np.repeat(w, 3))
+
+    def hessian_sparse(self, pos, box):
+        # the zz coupling rho g |A| / 9 within each triangle: the part of
+        # (1/2) rho g A zbar^2 that does not involve the in-plane motion (exact for A fixed)
+        w = zz_stiffness(pos, box, self.triangles, self.weight_density)
+        dof = 3 * self.triangles + 2
+        return (np.repeat(dof, 3, axis=1).ravel(), np.tile(dof, (1, 3)).ravel(),
+                np.repeat(w, 9))
 
     def params(self):
         return {"weight_density": self.weight_density, "n_triangles": len(self.triangles)}
