@@ -19,11 +19,11 @@ ROOT = Path(mdfilm.__file__).resolve().parent
 
 PROBE = r"""
 import numpy as np
-from mdfilm.forces.stretch import stretch_kernel
+from mdfilm.forces.stretch import bond_kernel
 pos = np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0]])
 fbuf = np.zeros((1, 2, 3)); ebuf = np.zeros(1)
-stretch_kernel(pos, np.array([10.0, 10.0]), np.array([[0, 1]]), 2.0, 1.0, fbuf, ebuf,
-               np.zeros((1, 1, 6)), False)
+bond_kernel(pos, np.array([10.0, 10.0]), np.array([[0, 1]]), 2.0, 1.0, False, fbuf, ebuf,
+            np.zeros((1, 1, 6)), False)
 print(repr(float(ebuf[0])))
 """
 
@@ -58,7 +58,7 @@ def test_a_changed_inline_helper_never_runs_stale(tmp_path):
         cache = tmp_path / f"cache-{keyed}"
         assert _energy(pkg, cache, keyed) == 0.25
         # the helper now doubles the energy; the kernel's own file is untouched (keep the
-        # helper edit outside stretch_kernel: move it to a file numba does not watch)
+        # helper edit outside bond_kernel: move it to a file numba does not watch)
         helper = pkg / "mdfilm" / "forces" / "_formula.py"
         helper.write_text("import numba as nb\n\n\n@nb.njit(inline='always', cache=True)\n"
                           "def stretch_bond(r2, inv_r, k, r0):\n"

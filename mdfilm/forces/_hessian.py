@@ -12,7 +12,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ._kernels import add_bond_block, pair_vector
+from ._kernels import add_bond_block, pair_of
 
 
 @nb.njit(cache=True)
@@ -26,8 +26,8 @@ def pair_directions(pos, box, pairs):
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     for b in range(n):
-        dx, dy, dz = pair_vector(pos, pairs[b, 0], pairs[b, 1], Lx, Ly, iLx, iLy)
-        rb = np.sqrt(dx * dx + dy * dy + dz * dz)
+        _, _, dx, dy, dz, r2 = pair_of(pos, pairs, b, Lx, Ly, iLx, iLy)
+        rb = np.sqrt(r2)
         r[b] = rb
         if rb > 0.0:
             E[b, 0] = dx / rb

@@ -44,6 +44,16 @@ def pair_vector(pos, i, j, Lx, Ly, iLx, iLy):
 
 
 @nb.njit(inline="always", cache=True)
+def pair_of(pos, pairs, b, Lx, Ly, iLx, iLy):
+    """Pair ``b`` of ``pairs`` (n, 2): its particles ``i, j``, ``d = r_j - r_i``
+    (:func:`pair_vector`) and ``|d|^2``."""
+    i = pairs[b, 0]
+    j = pairs[b, 1]
+    dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+    return i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@nb.njit(inline="always", cache=True)
 def cross(ax, ay, az, bx, by, bz):
     """``a x b``."""
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx

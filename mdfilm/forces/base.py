@@ -45,6 +45,17 @@ def forced(value: str, name: str) -> Decision | None:
     return None
 
 
+def replaceable(present: bool, key: str, model: str, native: str, replaced: str,
+                on_reason: str, off_reason: str) -> Decision:
+    """The decision of a term that a config model switch can replace: off when the config's
+    ``key`` (e.g. ``"film.model"``) is ``model``, not the term's own ``native``; else on
+    when the scene has what it acts on (``present``). ``replaced`` names what is replaced
+    in the logged reason; ``on_reason``/``off_reason`` the reasons otherwise."""
+    if present and model != native:
+        return Decision(False, f"{key} = {model!r} replaces {replaced}")
+    return Decision(present, on_reason if present else off_reason)
+
+
 class LammpsRefusal(Exception):
     """Stock LAMMPS cannot run this term. ``reason`` is one line; ``key``/``value``/
     ``expected``/``hint`` name the config switch that avoids the term, when there is one."""

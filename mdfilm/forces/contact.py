@@ -19,7 +19,7 @@ from numba import prange
 
 from ..neighbors import NeighborList
 from ._hessian import central_diagonal, central_triplets, pair_directions
-from ._kernels import chunk_bounds, pair_vector, scatter_pair
+from ._kernels import chunk_bounds, pair_of, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
 
 #: ``[physics] contact = "auto"`` runs contact when ``delta_max >= CONTACT_DEPTH l_curv``:
@@ -53,10 +53,7 @@ def contact_kernel(pos, box, pairs, Kc, rc, fbuf, ebuf, vbuf, want_virial):
         lo, hi = chunk_bounds(c, nchunk, npair)
         e = 0.0
         for b in range(lo, hi):
-            i = pairs[b, 0]
-            j = pairs[b, 1]
-            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-            r2 = dx * dx + dy * dy + dz * dz
+            i, j, dx, dy, dz, r2 = pair_of(pos, pairs, b, Lx, Ly, iLx, iLy)
             if r2 >= rc2:
                 continue
             r = np.sqrt(r2)

@@ -8,38 +8,19 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from numba import prange
 
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
-from ._kernels import SQRT3, chunk_bounds, pair_vector, scatter_pair
-from .base import Decision, LammpsPart, Term, virial_args
+from ._kernels import SQRT3
+from .base import LammpsPart, Term, replaceable, virial_args
 
 
 @nb.njit(inline="always", cache=True)
 def liquid_bond(r2, k):
     """One zero-rest-length spring ``k/2 r^2``: (``c``, energy) with the force on the bond's
     first end ``c d`` (``c = k``, whatever the length). The fused stencil's all-liquid kernel
-    uses it factored: ``f_p = k sum_s d_s``, ``U = (k/2) sum r^2``."""
+    uses it factored: ``f_p = k sum_s d_s``, ``U = (k/2) sum r^2``; the scatter kernel is
+    :func:`mdfilm.forces.stretch.bond_kernel` (``zero_rest``)."""
     return k, 0.5 * k * r2
-
-
-@nb.njit(parallel=True, cache=True)
-def liquid_springs_kernel(pos, box, bonds, k, fbuf, ebuf, vbuf, want_virial):
-    nchunk = fbuf.shape[0]
-    nbond = bonds.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nbond)
-        e = 0.0
-        for b in range(lo, hi):
-            i = bonds[b, 0]
-            j = bonds[b, 1]
-            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-            s, en = liquid_bond(dx * dx + dy * dy + dz * dz, k)
-            e += en
-            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
-        ebuf[c] = e
 
 
 class LiquidSprings(Term):
@@ -63,11 +44,9 @@ class LiquidSprings(Term):
 
     @classmethod
     def decide(cls, scene):
-        if scene.has_liquid and scene.config.liquid.model != "springs":
-            return Decision(False, f"liquid.model = {scene.config.liquid.model!r} replaces "
-                                   "the springs")
-        on = scene.has_liquid
-        return Decision(on, "the bath's surface tension" if on else "no liquid particle")
+        return replaceable(scene.has_liquid, "liquid.model", scene.config.liquid.model,
+                           "springs", "the springs", "the bath's surface tension",
+                           "no liquid particle")
 
     @classmethod
     def build(cls, scene):
@@ -91,8 +70,10 @@ class LiquidSprings(Term):
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
             return 0.0
+        from .stretch import bond_kernel  # imported here: stretch imports liquid_bond
+
         v, want = virial_args(vbuf)
-        liquid_springs_kernel(pos, box, self.bonds, self.k, fbuf, ebuf, v, want)
+        bond_kernel(pos, box, self.bonds, self.k, 0.0, True, fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
     def omega2_bound(self):

@@ -12,8 +12,9 @@ import numpy as np
 from numba import prange
 
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
-from ._kernels import SQRT3, chunk_bounds, pair_vector, scatter_pair
-from .base import Decision, LammpsPart, Term, virial_args
+from ._kernels import SQRT3, chunk_bounds, pair_of, scatter_pair
+from .base import LammpsPart, Term, replaceable, virial_args
+from .liquid_springs import liquid_bond
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
@@ -26,14 +27,17 @@ TRANSVERSE_FLOOR = 1.0 / SQRT3
 def stretch_bond(r2, inv_r, k, r0):
     """One bond ``k/2 (r - r0)^2`` from ``r^2`` and ``1/r``: (``c``, energy) with the force on
     the bond's first end ``c d`` (``d`` = second end minus first, ``c = k (r - r0) / r``).
-    Shared by :func:`stretch_kernel` and the fused stencil."""
+    Shared by :func:`bond_kernel` and the fused stencil."""
     dr = r2 * inv_r - r0
     return k - k * r0 * inv_r, 0.5 * k * dr * dr
 
 
 @nb.njit(parallel=True, cache=True, fastmath=False)
-def stretch_kernel(pos, box, bonds, k, r0, fbuf, ebuf, vbuf, want_virial):
-    """Harmonic bonds ``k/2 (r - r0)^2``; energy per chunk into ``ebuf``, forces into ``fbuf``."""
+def bond_kernel(pos, box, bonds, k, r0, zero_rest, fbuf, ebuf, vbuf, want_virial):
+    """Harmonic bonds ``k/2 (r - r0)^2`` (:func:`stretch_bond`) or, with ``zero_rest``, the
+    liquid's zero-rest-length springs ``k/2 r^2``
+    (:func:`~mdfilm.forces.liquid_springs.liquid_bond`: no square root); energy per chunk
+    into ``ebuf``, forces into ``fbuf``. The scatter kernel of both bond terms."""
     nchunk = fbuf.shape[0]
     nbond = bonds.shape[0]
     Lx, Ly = box[0], box[1]
@@ -42,11 +46,11 @@ def stretch_kernel(pos, box, bonds, k, r0, fbuf, ebuf, vbuf, want_virial):
         lo, hi = chunk_bounds(c, nchunk, nbond)
         e = 0.0
         for b in range(lo, hi):
-            i = bonds[b, 0]
-            j = bonds[b, 1]
-            dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-            r2 = dx * dx + dy * dy + dz * dz
-            s, en = stretch_bond(r2, 1.0 / np.sqrt(r2), k, r0)
+            i, j, dx, dy, dz, r2 = pair_of(pos, bonds, b, Lx, Ly, iLx, iLy)
+            if zero_rest:
+                s, en = liquid_bond(r2, k)
+            else:
+                s, en = stretch_bond(r2, 1.0 / np.sqrt(r2), k, r0)
             e += en
             scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
@@ -76,11 +80,9 @@ class Stretch(Term):
 
     @classmethod
     def decide(cls, scene):
-        if scene.has_sheet and scene.config.film.model != "lattice":
-            return Decision(False, f"film.model = {scene.config.film.model!r} replaces the "
-                                   "sheet bonds")
-        on = scene.has_sheet
-        return Decision(on, "the film's in-plane elasticity" if on else "no sheet particle")
+        return replaceable(scene.has_sheet, "film.model", scene.config.film.model, "lattice",
+                           "the sheet bonds", "the film's in-plane elasticity",
+                           "no sheet particle")
 
     @classmethod
     def build(cls, scene):
@@ -114,7 +116,8 @@ class Stretch(Term):
         if len(self.bonds) == 0:
             return 0.0
         v, want = virial_args(vbuf)
-        stretch_kernel(pos, box, self.bonds, self.k, self.rest_length, fbuf, ebuf, v, want)
+        bond_kernel(pos, box, self.bonds, self.k, self.rest_length, False, fbuf, ebuf, v,
+                    want)
         return float(ebuf.sum())
 
     def omega2_bound(self):

@@ -161,6 +161,51 @@ def _rounded(n):
     return ((n + VSTEP - 1) // VSTEP) * VSTEP
 
 
+@nb.njit(inline="always", cache=True)
+def _views(A, s, start):
+    """``A[0..2, s, start:]``: three components of ring slot ``s`` from column ``start``."""
+    return A[0, s, start:], A[1, s, start:], A[2, s, start:]
+
+
+@nb.njit(inline="always", cache=True)
+def _views4(A, s, start):
+    """``A[0..3, s, start:]``: four components of ring slot ``s`` from column ``start``."""
+    return A[0, s, start:], A[1, s, start:], A[2, s, start:], A[3, s, start:]
+
+
+@nb.njit(inline="always", cache=True)
+def _row_views(X, R, Ru, Rd, b, o):
+    """Position views (x, y, z) of this row (slot ``R``, from column ``b``) and of the rows
+    above (``Ru``) and below (``Rd``) (from ``b + o``), as the row kernels index them."""
+    rx, ry, rz = _views(X, R, b)
+    ux, uy, uz = _views(X, Ru, b + o)
+    dx, dy, dz = _views(X, Rd, b + o)
+    return rx, ry, rz, ux, uy, uz, dx, dy, dz
+
+
+@nb.njit(inline="always", cache=True)
+def _row_span(q, ny, half, c0, c1):
+    """(R, P0, P1, o, slot) of the unwrapped row ``q``: its row, the padded column range
+    ``[P0, P1)`` of a stage (``c0``/``c1`` per row), its parity and its ring slot."""
+    R = q % ny
+    return R, c0[R], c1[R], (R + half) % 2, q & 3
+
+
+@nb.njit(inline="always", cache=True)
+def _finish_slot(A, sl, P0, P1, nx):
+    """Ring slot ``sl`` of ``A[k, slot, W]`` after a stage wrote columns ``[P0, P1)``: the
+    periodic ghosts of a whole row, else zeros outside (the slot held another row)."""
+    if P1 - P0 == nx:
+        _ghost_copy(A, sl, nx)
+    else:
+        W = A.shape[2]
+        for k in range(A.shape[0]):
+            for P in range(P0):
+                A[k, sl, P] = 0.0
+            for P in range(P1, W):
+                A[k, sl, P] = 0.0
+
+
 # ---------------------------------------------------------------------------------------------
 # positions into the padded structure-of-arrays ring
 #
@@ -187,54 +232,40 @@ def _transpose_row(pos, X, nx, R, sl):
 
 # ---------------------------------------------------------------------------------------------
 # triangle normals
+@nb.njit(inline="always", cache=True)
+def _edges_up(rx, ry, rz, ux, uy, uz, k, Lx, Ly, iLx, iLy):
+    """The bond vectors ``d_s = r_s - r_p`` of column ``k`` to E, NE and NW (this row ``r``,
+    the row above ``u``; views as the row kernels take them): the edges of up(p) =
+    (p, E, NE) and down(p) = (p, NE, NW), 9 numbers, minimum-imaged in x and y."""
+    xi = rx[k + 1]
+    yi = ry[k + 1]
+    zi = rz[k + 1]
+    return (min_image(rx[k + 2] - xi, Lx, iLx), min_image(ry[k + 2] - yi, Ly, iLy), rz[k + 2] - zi,
+            min_image(ux[k + 1] - xi, Lx, iLx), min_image(uy[k + 1] - yi, Ly, iLy), uz[k + 1] - zi,
+            min_image(ux[k] - xi, Lx, iLx), min_image(uy[k] - yi, Ly, iLy), uz[k] - zi)
+
+
+@nb.njit(inline="always", cache=True)
+def _unit_normal(ax, ay, az, bx, by, bz):
+    """``(n, 1/|m|)`` of ``m = a x b``: four numbers (:func:`_rsqrt`)."""
+    mx, my, mz = cross(ax, ay, az, bx, by, bz)
+    im = _rsqrt(mx * mx + my * my + mz * mz)
+    return mx * im, my * im, mz * im, im
+
+
 @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
 def _normals_row(X, NU, ND, R, Ru, t, o, P0, P1, Lx, Ly, iLx, iLy):
     b = P0 - 1
-    rx = X[0, R, b:]
-    ry = X[1, R, b:]
-    rz = X[2, R, b:]
-    ux = X[0, Ru, b + o:]
-    uy = X[1, Ru, b + o:]
-    uz = X[2, Ru, b + o:]
-    nux = NU[0, t, P0:]
-    nuy = NU[1, t, P0:]
-    nuz = NU[2, t, P0:]
-    imu = NU[3, t, P0:]
-    ndx = ND[0, t, P0:]
-    ndy = ND[1, t, P0:]
-    ndz = ND[2, t, P0:]
-    imd = ND[3, t, P0:]
+    rx, ry, rz = _views(X, R, b)
+    ux, uy, uz = _views(X, Ru, b + o)
+    nux, nuy, nuz, imu = _views4(NU, t, P0)
+    ndx, ndy, ndz, imd = _views4(ND, t, P0)
     for k in range(_rounded(P1 - P0)):
-        x0 = rx[k + 1]
-        y0 = ry[k + 1]
-        z0 = rz[k + 1]
-        ex = min_image(rx[k + 2] - x0, Lx, iLx)
-        ey = min_image(ry[k + 2] - y0, Ly, iLy)
-        ez = rz[k + 2] - z0
-        ax = min_image(ux[k + 1] - x0, Lx, iLx)  # NE
-        ay = min_image(uy[k + 1] - y0, Ly, iLy)
-        az = uz[k + 1] - z0
-        bx = min_image(ux[k] - x0, Lx, iLx)      # NW
-        by = min_image(uy[k] - y0, Ly, iLy)
-        bz = uz[k] - z0
-        # up = (p, E, NE): m = e x a
-        mx = ey * az - ez * ay
-        my = ez * ax - ex * az
-        mz = ex * ay - ey * ax
-        im = _rsqrt(mx * mx + my * my + mz * mz)
-        nux[k] = mx * im
-        nuy[k] = my * im
-        nuz[k] = mz * im
-        imu[k] = im
-        # down = (p, NE, NW): m = a x b
-        mx = ay * bz - az * by
-        my = az * bx - ax * bz
-        mz = ax * by - ay * bx
-        im = _rsqrt(mx * mx + my * my + mz * mz)
-        ndx[k] = mx * im
-        ndy[k] = my * im
-        ndz[k] = mz * im
-        imd[k] = im
+        ex, ey, ez, ax, ay, az, bx, by, bz = _edges_up(rx, ry, rz, ux, uy, uz, k, Lx, Ly, iLx,
+                                                       iLy)
+        # up = (p, E, NE): m = e x a; down = (p, NE, NW): m = a x b
+        nux[k], nuy[k], nuz[k], imu[k] = _unit_normal(ex, ey, ez, ax, ay, az)
+        ndx[k], ndy[k], ndz[k], imd[k] = _unit_normal(ax, ay, az, bx, by, bz)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -351,9 +382,7 @@ def _bond_vectors(rx, ry, rz, ux, uy, uz, dx, dy, dz, k, Lx, Ly, iLx, iLy):
     xi = rx[k + 1]
     yi = ry[k + 1]
     zi = rz[k + 1]
-    return (min_image(rx[k + 2] - xi, Lx, iLx), min_image(ry[k + 2] - yi, Ly, iLy), rz[k + 2] - zi,
-            min_image(ux[k + 1] - xi, Lx, iLx), min_image(uy[k + 1] - yi, Ly, iLy), uz[k + 1] - zi,
-            min_image(ux[k] - xi, Lx, iLx), min_image(uy[k] - yi, Ly, iLy), uz[k] - zi,
+    return _edges_up(rx, ry, rz, ux, uy, uz, k, Lx, Ly, iLx, iLy) + (
             min_image(rx[k] - xi, Lx, iLx), min_image(ry[k] - yi, Ly, iLy), rz[k] - zi,
             min_image(dx[k] - xi, Lx, iLx), min_image(dy[k] - yi, Ly, iLy), dz[k] - zi,
             min_image(dx[k + 1] - xi, Lx, iLx), min_image(dy[k + 1] - yi, Ly, iLy),
@@ -391,9 +420,7 @@ def _liquid_body(X, F, TG, R, Ru, Rd, t0, t1, o, P0, P1, kl, Lx, Ly, iLx, iLy, t
     triangles (``TG[:, t0]`` this row's, ``TG[:, t1]`` the row below's: :func:`_tilt_row`);
     returns the energy of the bonds E, NE, NW (each bond once)."""
     b = P0 - 1
-    rx, ry, rz = X[0, R, b:], X[1, R, b:], X[2, R, b:]
-    ux, uy, uz = X[0, Ru, b + o:], X[1, Ru, b + o:], X[2, Ru, b + o:]
-    dx, dy, dz = X[0, Rd, b + o:], X[1, Rd, b + o:], X[2, Rd, b + o:]
+    rx, ry, rz, ux, uy, uz, dx, dy, dz = _row_views(X, R, Ru, Rd, b, o)
     hu, qu, hd, qd, hu1, qu1, hd1, qd1 = _tilt_views(TG, t0, t1, b, o)
     fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     e = 0.0
@@ -470,16 +497,14 @@ def _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, 
     below's) when ``bend``, tilted gravity from TG (rows s0, s1) when ``tilt``. Returns
     (stretch energy, liquid energy) of the bonds E, NE, NW."""
     b = P0 - 1
-    rx, ry, rz = X[0, R, b:], X[1, R, b:], X[2, R, b:]
-    ux, uy, uz = X[0, Ru, b + o:], X[1, Ru, b + o:], X[2, Ru, b + o:]
-    dx, dy, dz = X[0, Rd, b + o:], X[1, Rd, b + o:], X[2, Rd, b + o:]
+    rx, ry, rz, ux, uy, uz, dx, dy, dz = _row_views(X, R, Ru, Rd, b, o)
     btr = BT[Rb, P0:]
     # G of this row's triangles (up(p), down(p) at P -> [k+1], up(W) at P-1 -> [k]) and of
     # the row below's (down(SW), up(SW) at P+o-1 -> [k], down(SE) at P+o -> [k+1])
-    gux, guy, guz = GU[0, t0, b:], GU[1, t0, b:], GU[2, t0, b:]
-    gdx, gdy, gdz = GD[0, t0, b:], GD[1, t0, b:], GD[2, t0, b:]
-    hux, huy, huz = GU[0, t1, b + o:], GU[1, t1, b + o:], GU[2, t1, b + o:]
-    hdx, hdy, hdz = GD[0, t1, b + o:], GD[1, t1, b + o:], GD[2, t1, b + o:]
+    gux, guy, guz = _views(GU, t0, b)
+    gdx, gdy, gdz = _views(GD, t0, b)
+    hux, huy, huz = _views(GU, t1, b + o)
+    hdx, hdy, hdz = _views(GD, t1, b + o)
     thu, tqu, thd, tqd, thu1, tqu1, thd1, tqd1 = _tilt_views(TG, s0, s1, b, o)
     fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     es = 0.0
@@ -521,32 +546,27 @@ def _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, 
     return es, el
 
 
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_bend(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
-                    Ly, iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
-                       kl, True, False, Lx, Ly, iLx, iLy)
+def _mixed_run_kernel(bend: bool, tilt: bool):
+    """The row kernel of the mixed runs with bending (``bend``) and tilted gravity (``tilt``)
+    on or off: :func:`_mixed_body` compiled on its own (``noalias``) for one pair of flags.
+    The flags are closure constants, which numba freezes: each kernel is specialised at
+    compile time, the parts it does not run compiled out (a run-time flag would keep them
+    in the vectorised loop). Without tilt its ``s0``/``s1`` are unused (taken as 0)."""
+
+    @nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
+    def run(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx, Ly,
+            iLx, iLy):
+        return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0 if tilt else 0,
+                           s1 if tilt else 0, o, P0, P1, ks, r0, kl, bend, tilt, Lx, Ly, iLx,
+                           iLy)
+
+    return run
 
 
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_flat(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
-                    Ly, iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
-                       kl, False, False, Lx, Ly, iLx, iLy)
-
-
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_bend_tilt(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
-                         Ly, iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
-                       kl, True, True, Lx, Ly, iLx, iLy)
-
-
-@nb.njit(cache=True, fastmath=FASTMATH, error_model="numpy", **NOALIAS)
-def _mixed_run_flat_tilt(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0, kl, Lx,
-                         Ly, iLx, iLy):
-    return _mixed_body(X, BT, GU, GD, TG, F, R, Ru, Rd, Rb, t0, t1, s0, s1, o, P0, P1, ks, r0,
-                       kl, False, True, Lx, Ly, iLx, iLy)
+_mixed_run_flat = _mixed_run_kernel(False, False)
+_mixed_run_bend = _mixed_run_kernel(True, False)
+_mixed_run_flat_tilt = _mixed_run_kernel(False, True)
+_mixed_run_bend_tilt = _mixed_run_kernel(True, True)
 
 
 @nb.njit(cache=True, error_model="numpy", **NOALIAS)
@@ -643,36 +663,21 @@ def _tilt_row(X, TG, TGM, sR, sRu, tg, th, o, P0, P1, rg, Lx, Ly, iLx, iLy):
     ``A`` is the signed projected area (the z part of the cross product of the minimum-imaged
     edges, halved), ``zbar`` the mean height."""
     b = P0 - 1
-    rx = X[0, sR, b:]
-    ry = X[1, sR, b:]
-    rz = X[2, sR, b:]
-    ux = X[0, sRu, b + o:]
-    uy = X[1, sRu, b + o:]
-    uz = X[2, sRu, b + o:]
+    rx, ry, rz = _views(X, sR, b)
+    ux, uy, uz = _views(X, sRu, b + o)
     mk = TGM[th, P0:]
-    hu = TG[0, tg, P0:]
-    qu = TG[1, tg, P0:]
-    hd = TG[2, tg, P0:]
-    qd = TG[3, tg, P0:]
+    hu, qu, hd, qd = _views4(TG, tg, P0)
     e = 0.0
     nv = P1 - P0
     for k in range(_rounded(nv)):
-        m = mk[k]
-        x0 = rx[k + 1]
-        y0 = ry[k + 1]
+        ex, ey, _, ax, ay, _, bx, by, _ = _edges_up(rx, ry, rz, ux, uy, uz, k, Lx, Ly, iLx, iLy)
         z0 = rz[k + 1]
-        ex = min_image(rx[k + 2] - x0, Lx, iLx)
-        ey = min_image(ry[k + 2] - y0, Ly, iLy)
-        ax = min_image(ux[k + 1] - x0, Lx, iLx)
-        ay = min_image(uy[k + 1] - y0, Ly, iLy)
-        bx = min_image(ux[k] - x0, Lx, iLx)
-        by = min_image(uy[k] - y0, Ly, iLy)
         h1, q1, e1 = tilt_coefficients(rg, signed_area(ex, ey, ax, ay),
                                        (z0 + rz[k + 2] + uz[k + 1]) * THIRD)
         h2, q2, e2 = tilt_coefficients(rg, signed_area(ax, ay, bx, by),
                                        (z0 + uz[k + 1] + uz[k]) * THIRD)
-        on_u = (m & 1) != 0
-        on_d = (m & 2) != 0
+        on_u = (mk[k] & 1) != 0
+        on_d = (mk[k] & 2) != 0
         hu[k] = h1 if on_u else 0.0
         qu[k] = q1 if on_u else 0.0
         hd[k] = h2 if on_d else 0.0
@@ -687,9 +692,7 @@ def _tilt_gather(X, TG, F, sR, sU, sD, t0, t1, o, P0, P1, Lx, Ly, iLx, iLy):
     (their h, q from :func:`_tilt_row`: ``TG[:, t0]`` this row's, ``TG[:, t1]`` the row
     below's), with the in-plane edge vectors from the minimum-imaged neighbours."""
     b = P0 - 1
-    rx, ry, rz = X[0, sR, b:], X[1, sR, b:], X[2, sR, b:]
-    ux, uy, uz = X[0, sU, b + o:], X[1, sU, b + o:], X[2, sU, b + o:]
-    dx, dy, dz = X[0, sD, b + o:], X[1, sD, b + o:], X[2, sD, b + o:]
+    rx, ry, rz, ux, uy, uz, dx, dy, dz = _row_views(X, sR, sU, sD, b, o)
     hu, qu, hd, qd, hu1, qu1, hd1, qd1 = _tilt_views(TG, t0, t1, b, o)
     fx, fy, fz = F[0, P0:], F[1, P0:], F[2, P0:]
     for k in range(_rounded(P1 - P0)):
@@ -705,23 +708,11 @@ def _tilt_stage(X, TG, TGM, trg, tc0, tc1, q, ny, nx, half, rg, Lx, Ly, iLx, iLy
     """:func:`_tilt_row` of the unwrapped row ``q`` into its ring slot, with the periodic
     ghosts (whole rows) or zeros outside its range; returns its energy (0 when the row has no
     triangle of the term)."""
-    R = q % ny
-    P0 = tc0[R]
-    P1 = tc1[R]
+    R, P0, P1, o, sl = _row_span(q, ny, half, tc0, tc1)
     if P1 <= P0:
         return 0.0
-    o = (R + half) % 2
-    sl = q & 3
     e = _tilt_row(X, TG, TGM, sl, (q + 1) & 3, sl, trg[R], o, P0, P1, rg, Lx, Ly, iLx, iLy)
-    if P1 - P0 == nx:
-        _ghost_copy(TG, sl, nx)
-    else:
-        W = TG.shape[2]
-        for k in range(4):
-            for P in range(P0):
-                TG[k, sl, P] = 0.0
-            for P in range(P1, W):
-                TG[k, sl, P] = 0.0
+    _finish_slot(TG, sl, P0, P1, nx)
     return e
 
 
@@ -743,13 +734,9 @@ def _bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q, ny, nx, half, Lx, Ly, iL
               what):
     """Normals (``what == 0``) or G (``what == 1``, returns the hinge energy) of the
     triangles of the unwrapped row ``q``; False/0 when the row has no active triangle."""
-    R = q % ny
-    P0 = bc0[R]
-    P1 = bc1[R]
+    R, P0, P1, o, sl = _row_span(q, ny, half, bc0, bc1)
     if P1 <= P0:
         return 0.0
-    o = (R + half) % 2
-    sl = q & 3
     if what == 0:
         _normals_row(X, NU, ND, sl, (q + 1) & 3, sl, o, P0, P1, Lx, Ly, iLx, iLy)
         if P1 - P0 == nx:
@@ -759,18 +746,8 @@ def _bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q, ny, nx, half, Lx, Ly, iL
     th = trow[R]
     e = _g_up_row(NU, ND, GU, HM, sl, (q - 1) & 3, th, sl, o, P0, P1, Cb)
     _g_down_row(NU, ND, GD, HM, sl, (q + 1) & 3, th, sl, o, P0, P1, Cb)
-    if P1 - P0 == nx:
-        _ghost_copy(GU, sl, nx)
-        _ghost_copy(GD, sl, nx)
-    else:  # the slot held another row: zero what this row does not cover
-        W = GU.shape[2]
-        for k in range(3):
-            for P in range(P0):
-                GU[k, sl, P] = 0.0
-                GD[k, sl, P] = 0.0
-            for P in range(P1, W):
-                GU[k, sl, P] = 0.0
-                GD[k, sl, P] = 0.0
+    _finish_slot(GU, sl, P0, P1, nx)
+    _finish_slot(GD, sl, P0, P1, nx)
     return e
 
 
@@ -874,22 +851,14 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
                             el += _liquid_run(X, F, TG, sR, sU, sD, o, P0, P1, kl, Lx, Ly, iLx,
                                               iLy)
                     elif kind == SEG_MIXED:
-                        if bend and tl:
-                            a1, a2 = _mixed_run_bend_tilt(X, BT, GU, GD, TG, F, sR, sU, sD, R,
-                                                          gcur, gprev, tcur, tprev, o, P0, P1,
-                                                          ks, r0, kl, Lx, Ly, iLx, iLy)
-                        elif bend:
-                            a1, a2 = _mixed_run_bend(X, BT, GU, GD, TG, F, sR, sU, sD, R, gcur,
-                                                     gprev, 0, 0, o, P0, P1, ks, r0, kl, Lx,
-                                                     Ly, iLx, iLy)
-                        elif tl:
-                            a1, a2 = _mixed_run_flat_tilt(X, BT, GU, GD, TG, F, sR, sU, sD, R,
-                                                          gcur, gprev, tcur, tprev, o, P0, P1,
-                                                          ks, r0, kl, Lx, Ly, iLx, iLy)
+                        margs = (X, BT, GU, GD, TG, F, sR, sU, sD, R, gcur, gprev, tcur, tprev,
+                                 o, P0, P1, ks, r0, kl, Lx, Ly, iLx, iLy)
+                        if bend:
+                            a1, a2 = (_mixed_run_bend_tilt(*margs) if tl
+                                      else _mixed_run_bend(*margs))
                         else:
-                            a1, a2 = _mixed_run_flat(X, BT, GU, GD, TG, F, sR, sU, sD, R, gcur,
-                                                     gprev, 0, 0, o, P0, P1, ks, r0, kl, Lx,
-                                                     Ly, iLx, iLy)
+                            a1, a2 = (_mixed_run_flat_tilt(*margs) if tl
+                                      else _mixed_run_flat(*margs))
                         es += a1
                         el += a2
                     else:
