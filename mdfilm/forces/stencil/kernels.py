@@ -751,6 +751,7 @@ def _bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q, ny, nx, half, Lx, Ly, iL
     return e
 
 
+# One function: its prange is the pass's only parallel region, each chunk's rings its locals
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr, NUr, NDr,
                  GUr, GDr, TGM, trg, tc0, tc1, tgrow, TGr, Fbuf, fbuf, add_fbuf, frow, gw, fp,
