@@ -44,6 +44,16 @@ def pair_vector(pos, i, j, Lx, Ly, iLx, iLy):
 
 
 @nb.njit(inline="always", cache=True)
+def pair_of(pos, pairs, b, Lx, Ly, iLx, iLy):
+    """Pair ``b`` of ``pairs`` (n, 2): its particles ``i, j``, ``d = r_j - r_i``
+    (:func:`pair_vector`) and ``|d|^2``."""
+    i = pairs[b, 0]
+    j = pairs[b, 1]
+    dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
+    return i, j, dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@nb.njit(inline="always", cache=True)
 def cross(ax, ay, az, bx, by, bz):
     """``a x b``."""
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
@@ -120,25 +130,3 @@ def zero3(buf):
 
 
 DUMMY_VIRIAL = np.zeros((1, 1, 6))
-
-
-@nb.njit(cache=True)
-def bond_hessian(H, pos, box, bonds, k, r0, kt_floor):
-    """Diagonal Hessian blocks of harmonic bonds ``k/2 (r - r0)^2`` into ``H`` (N, 3, 3):
-    ``k`` along the bond, the tension ``k (1 - r0/r)`` (at least ``kt_floor``) across it; a
-    zero rest length gives ``k I``."""
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for b in range(bonds.shape[0]):
-        i = bonds[b, 0]
-        j = bonds[b, 1]
-        dx, dy, dz = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
-        r = np.sqrt(dx * dx + dy * dy + dz * dz)
-        if r0 > 0.0 and r > 0.0:
-            kt = max(k * (1.0 - r0 / r), kt_floor)
-            ex, ey, ez = dx / r, dy / r, dz / r
-            add_bond_block(H, i, k, kt, ex, ey, ez)
-            add_bond_block(H, j, k, kt, ex, ey, ez)
-        else:
-            add_block(H, i, k, k, k, 0.0, 0.0, 0.0)
-            add_block(H, j, k, k, k, 0.0, 0.0, 0.0)
