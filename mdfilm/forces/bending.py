@@ -44,10 +44,7 @@ def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
         lo, hi = chunk_bounds(c, nchunk, nh)
         e = 0.0
         for h in range(lo, hi):
-            i = hinges[h, 0]
-            j = hinges[h, 1]
-            k = hinges[h, 2]
-            l = hinges[h, 3]
+            i, j, k, l = hinges[h, 0], hinges[h, 1], hinges[h, 2], hinges[h, 3]
             # triangle a = (i, j, k): a1 = r_j - r_i, b1 = r_k - r_i
             a1x, a1y, a1z = pair_vector(pos, i, j, Lx, Ly, iLx, iLy)
             b1x, b1y, b1z = pair_vector(pos, i, k, Lx, Ly, iLx, iLy)

@@ -285,27 +285,16 @@ def _g_up_row(NU, ND, GU, HM, t, td, th, tg, o, P0, P1, Cb):
     Neighbours of up(p): e0 down(SE) (row below, P+o), e1 down(E) (P+1), e2 down(p) (P).
     Returns the energy of those hinges (each hinge is seen from exactly one up triangle)."""
     b = P0 - 1
-    nux = NU[0, t, P0:]
-    nuy = NU[1, t, P0:]
-    nuz = NU[2, t, P0:]
-    imu = NU[3, t, P0:]
-    ndx = ND[0, t, P0:]
-    ndy = ND[1, t, P0:]
-    ndz = ND[2, t, P0:]
-    bdx = ND[0, td, b + o:]  # down normals of the row below: SE at P+o -> [k+1]
-    bdy = ND[1, td, b + o:]
-    bdz = ND[2, td, b + o:]
+    nux, nuy, nuz, imu = _views4(NU, t, P0)
+    ndx, ndy, ndz = _views(ND, t, P0)
+    bdx, bdy, bdz = _views(ND, td, b + o)  # down normals of the row below: SE at P+o -> [k+1]
     hm = HM[th, P0:]
-    gux = GU[0, tg, P0:]
-    guy = GU[1, tg, P0:]
-    guz = GU[2, tg, P0:]
+    gux, guy, guz = _views(GU, tg, P0)
     e = 0.0
     nv = P1 - P0
     for k in range(_rounded(nv)):
         m = hm[k]
-        n1x = nux[k]
-        n1y = nuy[k]
-        n1z = nuz[k]
+        n1x, n1y, n1z = nux[k], nuy[k], nuz[k]
         ax, ay, az, ea = _hinge_term((m & 1) != 0, n1x, n1y, n1z, bdx[k + 1], bdy[k + 1],
                                      bdz[k + 1])
         bx, by, bz, eb = _hinge_term((m & 2) != 0, n1x, n1y, n1z, ndx[k + 1], ndy[k + 1],
@@ -326,25 +315,14 @@ def _g_down_row(NU, ND, GD, HM, t, tu, th, tg, o, P0, P1, Cb):
     of the row above ``tu``); neighbours of down(p): f0 up(p) (P), f1 up(NW) (row above,
     P+o-1), f2 up(W) (P-1)."""
     b = P0 - 1
-    nux = NU[0, t, b:]
-    nuy = NU[1, t, b:]
-    nuz = NU[2, t, b:]
-    ndx = ND[0, t, P0:]
-    ndy = ND[1, t, P0:]
-    ndz = ND[2, t, P0:]
-    imd = ND[3, t, P0:]
-    aux = NU[0, tu, b + o:]  # up normals of the row above: NW at P+o-1 -> [k]
-    auy = NU[1, tu, b + o:]
-    auz = NU[2, tu, b + o:]
+    nux, nuy, nuz = _views(NU, t, b)
+    ndx, ndy, ndz, imd = _views4(ND, t, P0)
+    aux, auy, auz = _views(NU, tu, b + o)  # up normals of the row above: NW at P+o-1 -> [k]
     hm = HM[th, P0:]
-    gdx = GD[0, tg, P0:]
-    gdy = GD[1, tg, P0:]
-    gdz = GD[2, tg, P0:]
+    gdx, gdy, gdz = _views(GD, tg, P0)
     for k in range(_rounded(P1 - P0)):
         m = hm[k]
-        n1x = ndx[k]
-        n1y = ndy[k]
-        n1z = ndz[k]
+        n1x, n1y, n1z = ndx[k], ndy[k], ndz[k]
         ax, ay, az, ea = _hinge_term((m & 8) != 0, n1x, n1y, n1z, nux[k + 1], nuy[k + 1],
                                      nuz[k + 1])
         bx, by, bz, eb = _hinge_term((m & 16) != 0, n1x, n1y, n1z, aux[k], auy[k], auz[k])
