@@ -14,7 +14,7 @@ from mdfilm.forces import Term
 from mdfilm.hessian import stiff_hessian
 from mdfilm.system import System
 
-from engine_fixtures import all_terms, rough_configuration, small_lattice
+from engine_fixtures import all_terms, continuum_terms, rough_configuration, small_lattice
 
 # Central differences of the forces along v with step h = 1e-5 (a): truncation ~ h^2 |U''''|
 # ~ 1e-10 x the stiffness, rounding ~ eps |f| / h ~ 1e-16 x 1e2 / 1e-5 = 1e-9 absolute; both
@@ -179,3 +179,17 @@ def test_a_term_without_hessian_sparse_is_never_skipped(lat):
                              box=lat.box)
     with pytest.raises(NotImplementedError, match="NoSparse.hessian_sparse"):
         stiff_hessian(system)
+
+
+def test_stiff_hessian_covers_the_continuum_models(lat):
+    # issue 12's tension_field and area_liquid replace stretch and liquid_springs; with them
+    # the Newton preconditioner must still assemble (each term's own hessian_sparse, tested
+    # against differences in test_new_terms_hessian.py): symmetric, PSD + shift, and the sum
+    # of the terms' matrices (same tolerances as above).
+    pos = rough_configuration(lat)
+    swap = {"stretch", "liquid_springs"}
+    terms = [t for t in all_terms(lat) if t.name not in swap] + continuum_terms(lat)
+    S = stiff_hessian(SimpleNamespace(terms=terms, pos=pos, box=lat.box), shift=1e-3).toarray()
+    ref = sum(_dense(t, pos, lat.box) for t in terms) + 1e-3 * np.eye(3 * lat.n)
+    assert np.allclose(S, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    assert np.linalg.eigvalsh(S).min() >= 1e-3 * (1 - 1e-6)
