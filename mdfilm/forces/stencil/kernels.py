@@ -285,11 +285,12 @@ def _g_up_row(NU, ND, GU, HM, t, td, th, tg, o, P0, P1, Cb):
     Neighbours of up(p): e0 down(SE) (row below, P+o), e1 down(E) (P+1), e2 down(p) (P).
     Returns the energy of those hinges (each hinge is seen from exactly one up triangle)."""
     b = P0 - 1
-    nux, nuy, nuz, imu = _views4(NU, t, P0)
-    ndx, ndy, ndz = _views(ND, t, P0)
-    bdx, bdy, bdz = _views(ND, td, b + o)  # down normals of the row below: SE at P+o -> [k+1]
+    nux, nuy, nuz, imu = NU[0, t, P0:], NU[1, t, P0:], NU[2, t, P0:], NU[3, t, P0:]
+    ndx, ndy, ndz = ND[0, t, P0:], ND[1, t, P0:], ND[2, t, P0:]
+    # down normals of the row below: SE at P+o -> [k+1]
+    bdx, bdy, bdz = ND[0, td, b + o:], ND[1, td, b + o:], ND[2, td, b + o:]
     hm = HM[th, P0:]
-    gux, guy, guz = _views(GU, tg, P0)
+    gux, guy, guz = GU[0, tg, P0:], GU[1, tg, P0:], GU[2, tg, P0:]
     e = 0.0
     nv = P1 - P0
     for k in range(_rounded(nv)):
@@ -315,11 +316,12 @@ def _g_down_row(NU, ND, GD, HM, t, tu, th, tg, o, P0, P1, Cb):
     of the row above ``tu``); neighbours of down(p): f0 up(p) (P), f1 up(NW) (row above,
     P+o-1), f2 up(W) (P-1)."""
     b = P0 - 1
-    nux, nuy, nuz = _views(NU, t, b)
-    ndx, ndy, ndz, imd = _views4(ND, t, P0)
-    aux, auy, auz = _views(NU, tu, b + o)  # up normals of the row above: NW at P+o-1 -> [k]
+    nux, nuy, nuz = NU[0, t, b:], NU[1, t, b:], NU[2, t, b:]
+    ndx, ndy, ndz, imd = ND[0, t, P0:], ND[1, t, P0:], ND[2, t, P0:], ND[3, t, P0:]
+    # up normals of the row above: NW at P+o-1 -> [k]
+    aux, auy, auz = NU[0, tu, b + o:], NU[1, tu, b + o:], NU[2, tu, b + o:]
     hm = HM[th, P0:]
-    gdx, gdy, gdz = _views(GD, tg, P0)
+    gdx, gdy, gdz = GD[0, tg, P0:], GD[1, tg, P0:], GD[2, tg, P0:]
     for k in range(_rounded(P1 - P0)):
         m = hm[k]
         n1x, n1y, n1z = ndx[k], ndy[k], ndz[k]
