@@ -583,8 +583,9 @@ def scene_row(r: Result) -> dict:
 NARRATIVE = """
 **What was run.** R/ℓc = 8, with the four model combinations at ℓc/a = 3, the paper's model at
 ℓc/a = 3, 4, 6 (and 12, truncated) and probes ℓc, 0.67 ℓc and 0.33 ℓc, and the new models at
-ℓc/a = 4 and 6 as far as they got. Only one scene at R/ℓc = 16: the paper's model at
-ℓc/a = 3. On
+ℓc/a = 4 and 6 as far as they got. At R/ℓc = 16 (ℓc/a = 3, 15,048 particles): the four model
+combinations with probe ℓc and the tension-field + area models with 0.67 ℓc (the second
+session: one run at a time beside the other work, load 2-10; 7-45 min per run). On
 the 2-core machine shared with three other helpers (load 8–11) a run got a third to half a core.
 The paper's model costs 1.5–12 × 10³ FIRE iterations per depth (median), up to 1.2 × 10⁵ at the
 deepest ℓc/a = 6 depths. Those are 75 s – 4 min per run at ℓc/a = 3–4 and 23 min at ℓc/a = 6.
@@ -681,16 +682,49 @@ point-like probe; the paper's was 0.04 ℓc, and ours is ℓc = 0.5 ℓ_curv. Mu
 therefore **not met** as stated: no plateau, and no data at 2.5 ℓ_curv. What blocks it is not
 an excess force but probe wrapping and slide-off. The area liquid's edge tension, 1.01–1.03 γ
 up to 1.47 ℓ_curv, rises to 1.06 γ (1.75) and 1.17 γ (2.09) once ΔR/R > 0.25 in the curved, retracting film.
-Must-show 2 checks only a flat retracted hole (up to ΔR/R = 0.3); this is worth a look by the
-terms' owner. On 1.2–1.5 ℓ_curv, where the models are comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
+That rise is not the liquid model's: splitting T on those frames
+(`scripts/edge_tension_split.py`) into the exact-area part, the mixed-triangle edge term and
+the κ regularisation gives 1.049 + 0.015 + 0.009 at ΔR/R = 0.24 and 1.132 + 0.022 + 0.018 at
+0.38, and the exact-area part equals what an exact flat liquid pulls on that frame's own edge
+outline (1.044, 1.130). The crumpled edge is 1.3-1.6× longer than 2πW and its angle-averaged
+radius exceeds W (the mean radius of the edge particles the budget divides by): T/γ > 1 is the
+normalisation, γ per length of the real boundary is right. On a flat hole the weighting's
+ratio to an exact liquid is constant to 1e-4 up to ΔR/R = 0.5 (1.027 at R = 12a, 1.014 at 24a:
+the jagged edge), and κ = 0.01 adds 0.9 % at ΔR/R = 0.3 (`scripts/edge_weighting_experiment.py`). On 1.2–1.5 ℓ_curv, where the models are comparable, the remaining excess is +5 to +12 %. It is buoyancy from a profile slightly deeper
 than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
+
+**R/ℓc = 16 (ℓ_curv = 2.52 ℓc, so probe ℓc = 0.40 ℓ_curv and 0.67 ℓc = 0.26 ℓ_curv).** The film
+no longer slides off: both tension-field + area runs reach 2.5 ℓ_curv. Probe ℓc: C_III/pred =
+1.004, δ_*** = 1.11 ℓ_curv (0.81 × 1.37), and F/F_geo from δ_*** to 2.5 ℓ_curv is 1.105 at most,
+so the letter of must-show 4 (≤ 1.15, δ_*** within 20 %, C_III within 5 %) holds on this film.
+But there is no plateau: F/F_geo is 1.07 at 1.37, 0.79 at 2.0 and 0.59 at 2.5 ℓ_curv (F falls
+17 % between two recorded depths, 43 % from 1.47 to 2.5 ℓ_curv), and against the exact-area model
+0.77 at 2.5. The 0.67 ℓc probe gives the same (0.98, 0.70, 0.60; C_III/pred 0.979, δ_*** 0.76 ×
+1.37). The budget at 2.5 ℓ_curv: the deficit −0.41 F_geo is buoyancy −0.53 (a shallower lifted
+volume than the model's) against +0.13 of surface pull; the sheet carries 0.22 F across the
+edge circle (tension field), the edge pull is 0.79 × 2πγR (W/W_model = 0.92, T/γ = 1.11) and the
+transmission 0.75. So with the consistent continuum models the force follows the retracting
+edge, 2πγW sin ψ, and falls, as the exact-area model says it must (that model itself peaks at
+0.75 × 2πγR); the paper's plateau 2πγR needs both the springs' growing edge tension and the
+lattice's transmission. The single swaps at R/ℓc = 16 repeat R/ℓc = 8: tension-field + springs
+keeps growing (1.33, 1.54, 1.72 at 1.37, 2.0, 2.5; T/γ = 2.04 at 2.5), lattice + area has a
+plateau 26-42 % above the model (1.26, 1.42, 1.26; transmission 1.38 → 1.61), the paper's model
+1.49, 1.86, 2.13.
+
+**Solver for the new models.** A quickstart-sized tension-field + area film (4,736 particles,
+probe 2a, 6 depths to 1 ℓ_curv) with `solver = "newton"` (the preconditioner now assembles
+with these terms: each carries `hessian_sparse`): the first five depths took 21-274 force
+evaluations against FIRE's 2,878-19,178 (30-140× fewer; forces within 0.05 %), about 2 s
+against 13 s. The last depth ran > 6 min under Newton without finishing (stopped) and FIRE ended
+it at 666,192 iterations, not converged (fmax 9.9 γa). Not yet a solver for the deep depths.
 
 **What is left / next step.**
 
 1. Smaller probes at finer lattices, so that the probe is ≪ ℓ_curv: the 2a floor needs ℓc/a ≥ 6
    for 0.33 ℓc. The tension-field + area runs at ℓc/a ≥ 6 need the Newton solver (FIRE: ~10⁵
    iterations per deep depth, ~30 min each here).
-2. Run R/ℓc = 16, where the probe is relatively smaller (ℓ_curv = 2.5 ℓc).
+2. R/ℓc = 16 is run (above): the film no longer slides off, and the force still falls past
+   1.5 ℓ_curv. R/ℓc = 32 at ℓc/a = 3 (~6 × 10⁴ particles) would put the probe at 0.3 ℓ_curv.
 3. Compare against `geometric_model(exact_area=True)` as well. With the true-area liquid that
    is the consistent model. It has no plateau either: its force peaks at 0.75 × 2πγR near
    1.75 ℓ_curv and falls to 0.71 (2.09) and 0.61 (2.5) as W retracts. The paper's plateau
@@ -699,7 +733,7 @@ than the model's, and the edge pull is 0.86–0.95 × 2πγR (W < R).
 4. For the paper's claim: the a → 0 extrapolation of the paper's own model does not approach
    F_geo at δ_*** (≈ 1.4 with probe ℓc; 1.31 at ℓc/a = 6 with 0.33 ℓc). The part that survives
    is the springs' edge tension, a property of zero-rest-length springs that a finer lattice
-   does not remove (a-independent from ℓc/a = 3 to 12). At R/ℓc = 8, and at 16 on the one
+   does not remove (a-independent from ℓc/a = 3 to 12). At R/ℓc = 8, and at 16 (ℓc/a = 3),
    coarse scene, the paper's plateau is not reproduced by its own model at the resolutions run
    here or in their a → 0 extrapolation. The paper's runs were larger (R/ℓc ≈ 16, ~10⁶
    particles): we did not run its exact setting.
