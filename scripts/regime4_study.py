@@ -714,7 +714,7 @@ plateau 26-42 % above the model (1.26, 1.42, 1.26; transmission 1.38 → 1.61), 
 **Solver for the new models.** A quickstart-sized tension-field + area film (4,736 particles,
 probe 2a, 6 depths to 1 ℓ_curv) with `solver = "newton"` (the preconditioner now assembles
 with these terms: each carries `hessian_sparse`): the first five depths took 21-274 force
-evaluations against FIRE's 2,878-19,178 (30-140× fewer; forces within 0.05 %), about 2 s
+evaluations against FIRE's 2,878-19,178 (30-140× fewer; forces within 0.1 %), about 2 s
 against 13 s. The last depth ran > 6 min under Newton without finishing (stopped) and FIRE ended
 it at 666,192 iterations, not converged (fmax 9.9 γa). Not yet a solver for the deep depths.
 
