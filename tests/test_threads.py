@@ -56,30 +56,23 @@ def test_fast_parallel_is_kept():
     assert total <= 1.10 * best_fixed(cost, n)
 
 
-def test_load_that_starts_mid_run_is_noticed():
-    """A neighbour starts at cycle 5000 and slows 2 threads 50x: the governor switches to 1
-    thread and the whole run stays within 10 % of the best schedule in hindsight."""
+@pytest.mark.parametrize("loaded_first, n, best", [(False, 40000, 1), (True, 60000, 2)],
+                         ids=["load starts", "load ends"])
+def test_a_change_of_load_mid_run_is_noticed(loaded_first, n, best):
+    """A neighbour starts (or stops) at cycle 5000 and slows 2 threads 50x (0.6 ms -> 30 ms
+    against 1 ms on 1 thread): the governor ends on the right count and the whole run stays
+    within 10 % of the best schedule in hindsight."""
+    def loaded(c):
+        return (c < 5000) == loaded_first
+
     def cost(k, c):
         if k == 1:
             return 1e-3
-        return 0.6e-3 if c < 5000 else 30e-3
-    n = 40000
+        return 30e-3 if loaded(c) else 0.6e-3
     total, gov = simulate(cost, n)
-    hindsight = 5000 * 0.6e-3 + (n - 5000) * 1e-3
-    assert gov.best == 1
-    assert total <= 1.10 * hindsight, (total, hindsight)
-
-
-def test_load_that_ends_is_noticed():
-    """The neighbour stops at cycle 5000: the governor goes back to 2 threads."""
-    def cost(k, c):
-        if k == 1:
-            return 1e-3
-        return 30e-3 if c < 5000 else 0.6e-3
-    n = 60000
-    total, gov = simulate(cost, n)
-    hindsight = 5000 * 1e-3 + (n - 5000) * 0.6e-3
-    assert gov.best == 2
+    hindsight = 5000 * (1e-3 if loaded_first else 0.6e-3) + \
+        (n - 5000) * (0.6e-3 if loaded_first else 1e-3)
+    assert gov.best == best
     assert total <= 1.10 * hindsight, (total, hindsight)
 
 
