@@ -20,6 +20,8 @@ Hessian and an algebraic-multigrid V-cycle on it.
 """
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import numba as nb
 import numpy as np
 
@@ -80,6 +82,21 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
     _invert(H, lam)
     return H
+
+
+@contextmanager
+def _seeded_global_rng(seed: int):
+    """NumPy's global random state seeded for the block, then restored. pyamg starts its
+    spectral-radius estimates (the smoother's and the prolongation smoother's weights) from
+    ``np.random.rand``: unseeded, two builds on the same matrix differed by 5e-5 and the
+    Newton solver's runs were not reproducible (the same film ended 0.3 % apart at one
+    depth; measured, issue #13). The caller's random stream is left as it was."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 class StiffPreconditioner:
@@ -146,9 +163,11 @@ class StiffPreconditioner:
 
             # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
             # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
-            ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x), symmetry="symmetric",
-                                                   max_coarse=self.max_coarse,
-                                                   coarse_solver="splu")
+            with _seeded_global_rng(0):
+                ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x),
+                                                       symmetry="symmetric",
+                                                       max_coarse=self.max_coarse,
+                                                       coarse_solver="splu")
             self._ml = ml
             self._apply = self._vcycle if self.cycle == "own" else \
                 ml.aspreconditioner(cycle="V").matvec

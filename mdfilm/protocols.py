@@ -189,9 +189,13 @@ class QuasiStatic(Protocol):
         """Move the probe to ``target`` and relax.
 
         The predictor extrapolates the last two equilibria linearly in depth (the particles
-        under the probe move down with it, so the probe never jumps into the film). If the
-        predicted state still has a particle deeper than :data:`MAX_PENETRATION` inside the
-        sphere, the move is split in halves, each relaxed (unrecorded)."""
+        under the probe move down with it, so the probe never jumps into the film). A move is
+        at most :data:`MAX_MOVE` probe radii; a longer one is split into unrecorded
+        intermediate relaxations. Every move, intermediate ones included, is halved until its
+        predicted state has no particle deeper than :data:`MAX_PENETRATION` inside the sphere
+        (before, the intermediate moves were not checked: the first move from the flat film,
+        which has no predictor, put the sphere 6.7 a into a 10^5-particle film, l_c/a = 13.4,
+        and FIRE blew up; measured, issue #13)."""
         ind = self.sim.indenter
         n_iter = 0
         max_move = MAX_MOVE * ind.radius
@@ -201,22 +205,30 @@ class QuasiStatic(Protocol):
             if bool(mid["mid_final"]):
                 return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
         while True:
-            d0 = ind.depth
-            step = target - d0
-            if abs(step) > max_move:
-                # too far for one move: relax at an intermediate depth first (unrecorded)
-                part = max_move * np.sign(step)
-                n_iter += self._relax_to(d0 + part, self.predict(part), n_iter)
-                continue
-            pred = self.predict(step)
-            ind.depth = target
-            ok = self._penetration(pred) <= MAX_PENETRATION * max(ind.radius, 1.0)
+            step = target - ind.depth
+            move, pred = self._safe_move(float(np.clip(step, -max_move, max_move)), step)
+            final = move == step
+            n_iter += self._relax_to(ind.depth + move, pred, n_iter, final=final)
+            if final:
+                return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
+
+    def _safe_move(self, move: float, step: float) -> tuple[float, np.ndarray]:
+        """``(move, prediction)``: ``move`` halved until the predicted state fits the probe
+        (see :meth:`advance`); a move halved below 1e-3 a becomes the whole remaining
+        ``step`` (the probe is then as good as there)."""
+        ind = self.sim.indenter
+        d0 = ind.depth
+        limit = MAX_PENETRATION * max(ind.radius, 1.0)
+        while True:
+            pred = self.predict(move)
+            ind.depth = d0 + move
+            ok = self._penetration(pred) <= limit
             ind.depth = d0
-            if ok or abs(step) < 1e-3:
-                break
-            n_iter += self._relax_to(d0 + 0.5 * step, self.predict(0.5 * step), n_iter)
-        n_iter += self._relax_to(target, pred, n_iter, final=True)
-        return self.sim.measure(self.last.fmax, self.last.converged, n_iter)
+            if ok:
+                return move, pred
+            if abs(move) < 1e-3:
+                return step, self.predict(step)
+            move *= 0.5
 
     def predict(self, step: float) -> np.ndarray:
         """The state expected after moving the probe by ``step`` (secant extrapolation)."""

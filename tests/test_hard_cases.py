@@ -133,6 +133,35 @@ def test_depth_steps_longer_than_the_probe_do_not_pass_it():
     assert 0.67 < F[-1] * sim.scene.units.force / pred < 1.5
 
 
+def test_no_relaxation_starts_with_the_probe_deep_in_the_film(monkeypatch):
+    # Every move of the probe, the unrecorded intermediate ones included, starts from a
+    # predicted state with no particle deeper than MAX_PENETRATION max(R, a) inside the
+    # sphere. The intermediate moves used not to be checked: the first one from the flat film
+    # (no predictor yet) put a 13.4 a sphere 6.7 a deep into a 10^5-particle film and FIRE
+    # blew up (a particle moved 19 a in 50 steps; issue #13's scaling run); on the scene here
+    # a 2 a sphere started one intermediate relaxation 0.73 a deep (limit 0.4 a).
+    from mdfilm import protocols as pr
+
+    seen = []
+    orig = pr.QuasiStatic._relax_to
+
+    def relax_to(self, depth, pred, n_before=0, final=False):
+        saved = self.sim.indenter.depth
+        self.sim.indenter.depth = depth
+        seen.append((self._penetration(pred), pr.MAX_PENETRATION
+                     * max(self.sim.indenter.radius, 1.0)))
+        self.sim.indenter.depth = saved
+        return orig(self, depth, pred, n_before, final)
+
+    monkeypatch.setattr(pr.QuasiStatic, "_relax_to", relax_to)
+    cfg = tiny(lc_over_a=2.5, R_over_lc=4.0, depth_over_lcurv=1.0, indenter_over_a=2.0,
+               protocol={"n_depths": 4, "relax_ftol": 1e-5, "archimedes_tol": 1e-4})
+    sim = run(cfg)
+    assert_sane(sim)
+    assert len(seen) > len(sim.records)  # intermediate moves were made
+    assert all(p <= lim for p, lim in seen), seen
+
+
 @pytest.mark.slow  # ~4 min on one core
 def test_huge_slopes_fold_without_interpenetration_and_soften():
     # depth 3 l_curv with tilted gravity and contact, on a film wide enough (R/l_c = 8) for
