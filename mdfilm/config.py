@@ -253,6 +253,9 @@ class Protocol:
     archimedes_tol: float = 1e-4  #: FIRE also requires |F - rho g V|/F below this
     preconditioner: str = "none"  #: "none" | "block_jacobi" (experimental: quasi-static FIRE masses)
     solver: str = "fire"  #: quasi-static relaxation: "fire" | "newton" (mdfilm.newton)
+    #: the Newton solver's preconditioner: "amg" (a V-cycle on the stiff Hessian) | "jacobi"
+    #: (its 3x3 diagonal blocks)
+    newton_preconditioner: str = "amg"
     record_every: int | str = AUTO  #: steps between records (dynamic mode), or "auto"
     imperfection: float = 1e-3  #: amplitude of the seeded z noise [a]
 
@@ -567,6 +570,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "archimedes_tol": _number("relative residual", lo=0),
         "preconditioner": _choice("block_jacobi", "none"),
         "solver": _choice("fire", "newton"),
+        "newton_preconditioner": _choice("amg", "jacobi"),
         "record_every": _integer("steps", lo=1, hi=MAX_COUNT, auto=True),
         "imperfection": _number("amplitude in reduced units of a", lo=0, lo_open=False),
     },

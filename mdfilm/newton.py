@@ -434,7 +434,8 @@ def newton_relax(sim, fire, extra_stop) -> NewtonRelax:
     FIRE, which is the fallback."""
     p = sim.cfg.protocol
     newton = NewtonTR(sim.forces, sim.system, sim.system.pos, ftol=p.relax_ftol,
-                      max_evals=p.relax_max_iter, extra_stop=extra_stop)
+                      max_evals=p.relax_max_iter, extra_stop=extra_stop,
+                      preconditioner=p.newton_preconditioner)
     return NewtonRelax(newton, fire, log=sim.log,
                        where=lambda: f" at depth {sim.indenter.depth:.4g} a")
 

@@ -64,6 +64,19 @@ def _invert(H, lam):
         H[i, 5] = (d * e - a * f) * inv
 
 
+@nb.njit(cache=True)
+def _sym_apply(H, v):
+    """``H_i v_i`` for symmetric 3x3 blocks ``H`` ((N, 6) storage, see :func:`_packed`) and
+    ``v`` (N, 3); returns (N, 3)."""
+    out = np.empty_like(v)
+    for i in range(H.shape[0]):
+        x, y, z = v[i, 0], v[i, 1], v[i, 2]
+        out[i, 0] = H[i, 0] * x + H[i, 3] * y + H[i, 4] * z
+        out[i, 1] = H[i, 3] * x + H[i, 1] * y + H[i, 5] * z
+        out[i, 2] = H[i, 4] * x + H[i, 5] * y + H[i, 2] * z
+    return out
+
+
 def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.ndarray:
     """Inverse preconditioner blocks ``(H_ii + lambda I)^-1`` as an (N, 6) array.
 
@@ -116,7 +129,7 @@ class StiffPreconditioner:
 
     def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5,
                  max_coarse: int = 500, cycle: str = "own"):
-        if kind not in ("amg", "ilu"):
+        if kind not in ("amg", "ilu", "jacobi"):
             raise ValueError(f"unknown preconditioner {kind!r}")
         if cycle not in ("own", "pyamg"):
             raise ValueError(f"unknown cycle {cycle!r}")
@@ -157,6 +170,23 @@ class StiffPreconditioner:
         from .hessian import rigid_modes, stiff_hessian
 
         t0 = time.perf_counter()
+        if self.kind == "jacobi":
+            # M = the stiff Hessian's 3x3 diagonal blocks + shift: no assembly, no hierarchy
+            H3 = np.zeros((len(x), 3, 3))
+            for t in self.system.terms:
+                t.hessian_blocks(x, self.system.box, H3)
+            Mb = np.zeros((len(x), 6))
+            _packed(H3, Mb)
+            Mb[:, :3] += self.shift
+            inv = Mb.copy()
+            _invert(inv, 0.0)
+            self._blocks = Mb
+            self._apply = lambda r: _sym_apply(inv, r.reshape(-1, 3))
+            self.M = None
+            self.age = 0
+            self.n_builds += 1
+            self.t_builds += time.perf_counter() - t0
+            return
         M = stiff_hessian(self.system, x, shift=self.shift)
         if self.kind == "amg":
             import pyamg
@@ -202,4 +232,6 @@ class StiffPreconditioner:
 
     def mnorm2(self, a: np.ndarray, b: np.ndarray) -> float:
         """``a . M b`` for flat (3N,) vectors."""
+        if self.kind == "jacobi":
+            return float(a @ _sym_apply(self._blocks, b.reshape(-1, 3)).reshape(-1))
         return float(a @ (self.M @ b))

@@ -63,9 +63,15 @@ def scene_config(lca: float, gY: float = 1e-3, R_lc: float = 8.0, eps: float = 8
     }
 
 
+#: the solvers compared, as ``[protocol]`` settings
+SOLVERS = {"fire": {"solver": "fire"},
+           "newton": {"solver": "newton"},
+           "newton-jacobi": {"solver": "newton", "newton_preconditioner": "jacobi"}}
+
+
 def run_one(d: dict, solver: str, log=print) -> dict:
     d = {k: dict(v) for k, v in d.items()}
-    d["protocol"]["solver"] = solver
+    d["protocol"].update(SOLVERS[solver])
     scene = Scene.from_config(parse_config(d))
     lines: list[str] = []
     sim = Simulation(scene, log=lines.append)
@@ -96,45 +102,47 @@ def run_one(d: dict, solver: str, log=print) -> dict:
 
 
 def summarise(runs: dict) -> dict:
+    """Per solver: totals, medians, fallbacks, load; per solver other than FIRE, against FIRE:
+    the largest relative force difference and the ratios of evaluations and wall time."""
     out = {}
     for s, r in runs.items():
         out[s] = {"n": r["n"], "evals_total": int(sum(r["n_iter"])),
                   "evals_median": float(np.median(r["n_iter"])),
                   "wall_total": float(sum(r["wall"])), "fallbacks": r["fallbacks"],
                   "all_converged": all(r["converged"]), "load": r.get("load")}
-    if "fire" in runs and "newton" in runs:
-        f, n = np.array(runs["fire"]["force"]), np.array(runs["newton"]["force"])
-        out["max_rel_force_diff"] = float(np.max(np.abs(n / f - 1.0)))
-        out["evals_ratio"] = out["fire"]["evals_total"] / max(out["newton"]["evals_total"], 1)
-        out["wall_ratio"] = out["fire"]["wall_total"] / max(out["newton"]["wall_total"], 1e-9)
+    if "fire" in runs:
+        f = np.array(runs["fire"]["force"])
+        for s in runs:
+            if s == "fire":
+                continue
+            n = np.array(runs[s]["force"])
+            out[s]["max_rel_force_diff"] = float(np.max(np.abs(n / f - 1.0)))
+            out[s]["evals_ratio"] = out["fire"]["evals_total"] / max(out[s]["evals_total"], 1)
+            out[s]["wall_ratio"] = out["fire"]["wall_total"] / max(out[s]["wall_total"], 1e-9)
     return out
 
 
 def markdown(results: list) -> str:
-    rows = ["| l_c/a | gamma/Y | N | FIRE evals/depth (median) | Newton evals/depth (median) | "
-            "evals FIRE/Newton (total) | wall FIRE [s] | wall Newton [s] | wall ratio | "
-            "max abs(dF/F) | Newton fallbacks | load (1 min) FIRE / Newton |", "|" + "---|" * 12]
+    """One row per scene and solver, then each solver's growth of the median evaluations per
+    depth against the first scene."""
+    rows = ["| l_c/a | gamma/Y | N | solver | evals/depth (median) | evals total | wall [s] | "
+            "FIRE/solver evals | FIRE/solver wall | max abs(dF/F) vs FIRE | fallbacks | "
+            "load (1 min) |", "|" + "---|" * 12]
+    nan = float("nan")
     for r in results:
-        s = r["summary"]
-        fi, ne = s.get("fire", {}), s.get("newton", {})
-        rows.append(f"| {r['lca']:g} | {r['gY']:g} | {fi.get('n', ne.get('n'))} | "
-                    f"{fi.get('evals_median', float('nan')):.0f} | "
-                    f"{ne.get('evals_median', float('nan')):.0f} | "
-                    f"{s.get('evals_ratio', float('nan')):.2f} | "
-                    f"{fi.get('wall_total', float('nan')):.1f} | "
-                    f"{ne.get('wall_total', float('nan')):.1f} | "
-                    f"{s.get('wall_ratio', float('nan')):.2f} | "
-                    f"{s.get('max_rel_force_diff', float('nan')):.2e} | "
-                    f"{ne.get('fallbacks', '-')} | "
-                    f"{(fi.get('load') or [float('nan')])[0]:.1f} / "
-                    f"{(ne.get('load') or [float('nan')])[0]:.1f} |")
-    # growth of the per-depth evaluations from the smallest to each N, per solver
+        for s, v in r["summary"].items():
+            rows.append(f"| {r['lca']:g} | {r['gY']:g} | {v['n']} | {s} | "
+                        f"{v['evals_median']:.0f} | {v['evals_total']} | "
+                        f"{v['wall_total']:.1f} | {v.get('evals_ratio', nan):.2f} | "
+                        f"{v.get('wall_ratio', nan):.2f} | "
+                        f"{v.get('max_rel_force_diff', nan):.2e} | {v['fallbacks']} | "
+                        f"{(v.get('load') or [nan])[0]:.1f} |")
     base = results[0]["summary"] if results else {}
     rows.append("")
     rows.append("Growth of the median evaluations per depth against the first row: " + ", ".join(
-        f"N={r['summary'].get('fire', r['summary'].get('newton'))['n']}: "
-        + " / ".join(f"{s} x{r['summary'][s]['evals_median'] / base[s]['evals_median']:.2f}"
-                     for s in ("fire", "newton") if s in r["summary"] and s in base)
+        f"N={next(iter(r['summary'].values()))['n']}: "
+        + " / ".join(f"{s} x{v['evals_median'] / base[s]['evals_median']:.2f}"
+                     for s, v in r["summary"].items() if s in base)
         for r in results))
     return "\n".join(rows) + "\n"
 
@@ -148,7 +156,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dmin", type=float, default=0.3, help="first depth [l_curv]")
     ap.add_argument("--dmax", type=float, default=2.5, help="last depth [l_curv]")
     ap.add_argument("--solvers", nargs="+", default=["fire", "newton"],
-                    choices=["fire", "newton"])
+                    choices=list(SOLVERS))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default="runs/solver_scaling")
     a = ap.parse_args(argv)

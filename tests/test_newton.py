@@ -76,8 +76,12 @@ def test_stiff_hessian_is_the_exact_hessian_of_a_tense_flat_film():
 
 
 def _curve(solver):
+    return _curve_with(solver=solver)
+
+
+def _curve_with(**protocol):
     logs = []
-    sim = Simulation(_scene(solver=solver), log=logs.append)
+    sim = Simulation(_scene(**protocol), log=logs.append)
     recs = sim.run()
     return logs, np.array([r.depth for r in recs]), np.array([r.force for r in recs]), \
         np.array([r.n_iter for r in recs]), recs
@@ -125,6 +129,38 @@ def test_newton_finds_fires_fold_state(curves):
     (_, _, F_f, _, rec_f), (_, _, F_n, _, rec_n) = curves
     assert _folded(rec_f[-1]) or _folded(rec_n[-1])  # the last depth is the folded one
     assert abs(F_n[-1] / F_f[-1] - 1.0) < 5e-3
+
+
+def test_jacobi_newton_equals_fire_before_folding():
+    # newton_preconditioner = "jacobi" (the stiff Hessian's 3x3 diagonal blocks instead of an
+    # AMG V-cycle): the same criteria, so the same equilibria up to the tolerances at the
+    # unfolded depths (0.5 %, the issue's bound, as for the AMG-preconditioned solver above)
+    _, _, F_f, _, rec_f = _curve("fire")
+    log_j, _, F_j, _, rec_j = _curve_with(newton_preconditioner="jacobi", solver="newton")
+    assert all(r.converged for r in rec_j)
+    assert not any("falling back" in m for m in log_j)
+    flat = np.array([not (_folded(a) or _folded(b)) for a, b in zip(rec_f, rec_j)])
+    assert flat.sum() >= 3
+    assert np.abs(F_j / F_f - 1.0)[flat].max() < 5e-3
+
+
+def test_jacobi_preconditioner_inverts_its_blocks():
+    # apply() is the exact inverse of the block-diagonal M that mnorm2() uses (so the
+    # trust-region norm and the preconditioner agree), and M is symmetric positive definite
+    from mdfilm.precondition import StiffPreconditioner
+
+    sim = Simulation(_scene(), log=lambda m: None)
+    sim.relax_flat()
+    pc = StiffPreconditioner(sim.system, kind="jacobi", shift=1e-2)
+    pc.build(sim.system.pos)
+    rng = np.random.default_rng(5)
+    a, b = rng.standard_normal((2, 3 * sim.system.n))
+    assert pc.mnorm2(a, a) > 0.0
+    assert np.isclose(pc.mnorm2(a, b), pc.mnorm2(b, a), rtol=1e-12)
+    # M a, column by column through mnorm2 would be slow: use the blocks' own product
+    from mdfilm.precondition import _sym_apply
+    Ma = _sym_apply(pc._blocks, a.reshape(-1, 3)).reshape(-1)
+    assert np.allclose(pc.apply(Ma).reshape(-1), a, rtol=0, atol=1e-9 * np.abs(a).max())
 
 
 def test_preconditioner_builds_are_reproducible():
