@@ -21,8 +21,9 @@ actual energy decrease is at least a fraction of the predicted one.
 * The preconditioner (:class:`mdfilm.precondition.StiffPreconditioner`) approximately
   inverts ``M``, :func:`mdfilm.hessian.stiff_hessian` (an SPD approximation of the stiff
   terms' Hessian plus a small shift), by one V-cycle of ``pyamg`` smoothed aggregation with
-  the rigid modes as near-null space (``preconditioner = "amg"``), or by
-  ``scipy.sparse.linalg.spilu`` (``"ilu"``). It is rebuilt at each depth's start and after
+  the rigid modes as near-null space (``preconditioner = "amg"``), by the inverse of its
+  3x3 diagonal blocks (``"jacobi"``: no assembly, no hierarchy; ``M`` is then those blocks), or
+  by ``scipy.sparse.linalg.spilu`` (``"ilu"``). It is rebuilt at each depth's start and after
   ``rebuild_every`` trial steps (``reuse_precond``: kept across depths instead). The
   trust-region norm ``W`` is ``M`` (``tr_norm = "M"``) or the preconditioner's own
   (``"cg"``, carried by the CG recurrences: no matrix products).
@@ -34,7 +35,10 @@ actual energy decrease is at least a fraction of the predicted one.
 
 Wall time (issue #13, measured with ``scripts/newton_profile.py``): at ~5e3 particles a force
 evaluation costs ~0.2 ms, a V-cycle ~30-40 of them and a build ~600; the V-cycles are more
-than half of the solver's time, the builds a quarter, the force evaluations under 10 %.
+than half of the solver's time, the builds a quarter, the force evaluations under 10 %. So
+``"jacobi"`` (2-4x the evaluations of ``"amg"``, each CG iteration ~1 evaluation) is the
+faster of the two on films up to ~5e3 particles (quickstart: 14 s against FIRE's 20 s and
+AMG's 41 s); from ~1e4 on neither beats FIRE (docs/PERFORMANCE.md).
 
 Convergence is judged exactly as FIRE judges it: the largest per-particle force below
 ``ftol`` and the protocol's ``extra_stop`` (the Archimedes residual). ``n_iter`` of the
@@ -113,7 +117,7 @@ class NewtonTR:
         ``extra_stop()`` holds.
     max_evals : int
         Force-evaluation budget per :meth:`minimize` call; beyond it the call fails.
-    preconditioner : "amg" | "ilu"
+    preconditioner : "amg" | "jacobi" | "ilu"
     fd : "forward" | "central"
         Finite differences of the Hessian-vector products (1 or 2 evaluations each).
     rebuild_every, reuse_precond, max_coarse, cycle

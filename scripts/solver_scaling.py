@@ -8,14 +8,19 @@ radius l_c) from 0.3 to 2.5 l_curv; the lattice is refined through l_c/a (N ~ 56
 l_c/a = 2, 3, 6, 12 give ~2.2e3, 5.0e3, 2.0e4, 8.1e4 particles).
 
 Counting: ``n_iter`` of a record is force evaluations for both solvers (FIRE: one per
-iteration; Newton: every trial step plus 2 per Hessian-vector product; the analytic
-preconditioner costs none), summed over the unrecorded intermediate relaxations of long
+iteration; Newton: every trial step plus 1 per forward-difference Hessian-vector product;
+the analytic preconditioner costs none), summed over the unrecorded intermediate relaxations of long
 depth steps. Wall time per depth is measured around each record (on a loaded machine only
 the evaluation counts are comparable between runs).
 
     .venv/bin/python scripts/solver_scaling.py --lca 2 3            # small sizes (minutes)
     .venv/bin/python scripts/solver_scaling.py --lca 3 6 12         # the issue's sizes (hours)
     .venv/bin/python scripts/solver_scaling.py --lca 3 --gY 1e-3 1e-4 1e-5
+    .venv/bin/python scripts/solver_scaling.py --solvers fire newton newton-jacobi \
+        --lca 2 3 4.24 6 --dmin 0.3 --dmax 0.9 --n-depths 3     # N-scaling, shallow depths
+
+Solvers (``--solvers``): ``fire``, ``newton`` (AMG-preconditioned), ``newton-jacobi``
+(``[protocol] newton_preconditioner = "jacobi"``).
 
 Writes ``OUT/solver_scaling.csv`` (one row per solver and depth), ``OUT/solver_scaling.json``
 (per scene and solver: totals, medians, force agreement) and ``OUT/solver_scaling.md``.
@@ -92,6 +97,8 @@ def run_one(d: dict, solver: str, log=print) -> dict:
     recs = sim.run(on_record=on_record)
     return {"solver": solver, "n": int(sim.system.n), "depth": [r.depth for r in recs],
             "force": [r.force for r in recs], "n_iter": [int(r.n_iter) for r in recs],
+            # total energy (gamma a^2): which of two solvers' different equilibria is lower
+            "energy": [float(sum(r.energies.values())) for r in recs],
             "wall": walls, "converged": [bool(r.converged) for r in recs],
             "flat_wall": t_flat, "fallbacks": sum("falling back" in m for m in lines),
             # the 1/5/15-minute load averages at the end: wall times are comparable only at
@@ -177,6 +184,7 @@ def main(argv=None) -> int:
                                  "depth_a": r["depth"][k], "depth_lcurv": r["depth"][k] /
                                  r["lcurv_a"], "force": r["force"][k],
                                  "n_iter": r["n_iter"][k], "wall_s": r["wall"][k],
+                                 "energy": r["energy"][k],
                                  "converged": r["converged"][k]})
             results.append({"lca": lca, "gY": gY, "summary": summarise(runs), "runs": runs})
             # written after every scene: a long run keeps what it has measured
@@ -190,7 +198,7 @@ def main(argv=None) -> int:
                 "# Quasi-static solvers: force evaluations and wall time per depth\n\n"
                 "Written by `scripts/solver_scaling.py` (both solvers, same scenes and "
                 "tolerances, one run). Evaluations count every force evaluation (Newton: "
-                "2 per Hessian-vector product).\n\n" + md)
+                "1 per forward-difference Hessian-vector product).\n\n" + md)
             print(md, flush=True)
     return 0
 
