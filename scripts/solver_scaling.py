@@ -177,6 +177,7 @@ def main(argv=None) -> int:
                              threads=a.threads)
             print(f"scene l_c/a = {lca:g}, gamma/Y = {gY:g}", flush=True)
             runs = {}
+            results.append({"lca": lca, "gY": gY, "summary": {}, "runs": runs})
             for s in a.solvers:
                 runs[s] = r = run_one(d, s, log=lambda m: print(m, flush=True))
                 for k in range(len(r["depth"])):
@@ -186,21 +187,26 @@ def main(argv=None) -> int:
                                  "n_iter": r["n_iter"][k], "wall_s": r["wall"][k],
                                  "energy": r["energy"][k],
                                  "converged": r["converged"][k]})
-            results.append({"lca": lca, "gY": gY, "summary": summarise(runs), "runs": runs})
-            # written after every scene: a long run keeps what it has measured
-            with open(out / "solver_scaling.csv", "w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-                w.writeheader()
-                w.writerows(rows)
-            (out / "solver_scaling.json").write_text(json.dumps(results, indent=1))
-            md = markdown(results)
-            (out / "solver_scaling.md").write_text(
-                "# Quasi-static solvers: force evaluations and wall time per depth\n\n"
-                "Written by `scripts/solver_scaling.py` (both solvers, same scenes and "
-                "tolerances, one run). Evaluations count every force evaluation (Newton: "
-                "1 per forward-difference Hessian-vector product).\n\n" + md)
-            print(md, flush=True)
+                results[-1]["summary"] = summarise(runs)
+                # written after every solver's run: a long run keeps what it has measured
+                write(out, rows, results)
     return 0
+
+
+def write(out: Path, rows: list, results: list) -> None:
+    """The CSV, JSON and markdown files of what has been measured so far."""
+    with open(out / "solver_scaling.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "solver_scaling.json").write_text(json.dumps(results, indent=1))
+    md = markdown(results)
+    (out / "solver_scaling.md").write_text(
+        "# Quasi-static solvers: force evaluations and wall time per depth\n\n"
+        "Written by `scripts/solver_scaling.py` (the solvers on the same scenes and "
+        "tolerances, one run). Evaluations count every force evaluation (Newton: "
+        "1 per forward-difference Hessian-vector product).\n\n" + md)
+    print(md, flush=True)
 
 
 if __name__ == "__main__":
