@@ -214,21 +214,24 @@ class QuasiStatic(Protocol):
 
     def _safe_move(self, move: float, step: float) -> tuple[float, np.ndarray]:
         """``(move, prediction)``: ``move`` halved until the predicted state fits the probe
-        (see :meth:`advance`); a move halved below 1e-3 a becomes the whole remaining
-        ``step`` (the probe is then as good as there)."""
+        (see :meth:`advance`). If none down to 1e-3 a fits (the state at the current depth
+        already penetrates, e.g. a film that slipped over the probe), half of the first
+        ``move`` unchecked, as before this check, or the whole remaining ``step`` when that
+        is below 1e-3 a: the probe moves on in a bounded number of relaxations."""
         ind = self.sim.indenter
         d0 = ind.depth
         limit = MAX_PENETRATION * max(ind.radius, 1.0)
-        while True:
+        first = move
+        while abs(move) >= 1e-3:
             pred = self.predict(move)
             ind.depth = d0 + move
             ok = self._penetration(pred) <= limit
             ind.depth = d0
             if ok:
                 return move, pred
-            if abs(move) < 1e-3:
-                return step, self.predict(step)
             move *= 0.5
+        move = step if abs(step) < 1e-3 else 0.5 * first
+        return move, self.predict(move)
 
     def predict(self, step: float) -> np.ndarray:
         """The state expected after moving the probe by ``step`` (secant extrapolation)."""

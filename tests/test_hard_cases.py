@@ -162,6 +162,26 @@ def test_no_relaxation_starts_with_the_probe_deep_in_the_film(monkeypatch):
     assert all(p <= lim for p, lim in seen), seen
 
 
+def test_a_probe_move_that_never_fits_still_moves_on(monkeypatch):
+    # When no move fits (the state at the current depth already penetrates: a film that
+    # slipped over the probe), the probe goes on by half the first move, unchecked, as before
+    # the check existed (a bounded number of relaxations), and a remainder below 1e-3 a is
+    # taken whole; a move that fits is halved only as far as needed.
+    from mdfilm import protocols as pr
+
+    sim = Simulation(Scene.from_config(tiny()))
+    qs = sim.protocol
+    monkeypatch.setattr(qs, "predict", lambda step: sim.system.pos.copy())
+    monkeypatch.setattr(qs, "_penetration", lambda pos: float("inf"))
+    assert qs._safe_move(3.0, 10.0)[0] == 1.5
+    assert qs._safe_move(5e-4, 5e-4)[0] == 5e-4
+    limit = pr.MAX_PENETRATION * max(sim.indenter.radius, 1.0)
+    # fits once the move is at most the limit: 3 -> 1.5 -> 0.75 -> ... until <= limit
+    monkeypatch.setattr(qs, "_penetration", lambda pos: sim.indenter.depth)
+    move = qs._safe_move(3.0, 10.0)[0]
+    assert move <= limit < 2 * move and sim.indenter.depth == 0.0
+
+
 @pytest.mark.slow  # ~4 min on one core
 def test_huge_slopes_fold_without_interpenetration_and_soften():
     # depth 3 l_curv with tilted gravity and contact, on a film wide enough (R/l_c = 8) for
