@@ -77,6 +77,17 @@ def _sym_apply(H, v):
     return out
 
 
+def diagonal_blocks(system, pos: np.ndarray) -> np.ndarray:
+    """The terms' 3x3 diagonal Hessian blocks ``H_ii`` at ``pos`` (N, 3), as an (N, 6) array
+    (:func:`_packed` storage)."""
+    H3 = np.zeros((len(pos), 3, 3))
+    for t in system.terms:
+        t.hessian_blocks(pos, system.box, H3)
+    H = np.zeros((len(pos), 6))
+    _packed(H3, H)
+    return H
+
+
 def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.ndarray:
     """Inverse preconditioner blocks ``(H_ii + lambda I)^-1`` as an (N, 6) array.
 
@@ -85,11 +96,7 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     in the flat state) from taking huge steps.
     """
     pos = system.pos if pos is None else pos
-    H3 = np.zeros((len(pos), 3, 3))
-    for t in system.terms:
-        t.hessian_blocks(pos, system.box, H3)
-    H = np.zeros((len(pos), 6))
-    _packed(H3, H)
+    H = diagonal_blocks(system, pos)
     # gamma / sqrt(3), gamma = 1 in reduced units
     k_liquid = system.term("liquid_springs").k if system.has("liquid_springs") else 1.0 / SQRT3
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
@@ -172,22 +179,15 @@ class StiffPreconditioner:
         t0 = time.perf_counter()
         if self.kind == "jacobi":
             # M = the stiff Hessian's 3x3 diagonal blocks + shift: no assembly, no hierarchy
-            H3 = np.zeros((len(x), 3, 3))
-            for t in self.system.terms:
-                t.hessian_blocks(x, self.system.box, H3)
-            Mb = np.zeros((len(x), 6))
-            _packed(H3, Mb)
+            Mb = diagonal_blocks(self.system, x)
             Mb[:, :3] += self.shift
             inv = Mb.copy()
             _invert(inv, 0.0)
             self._blocks = Mb
             self._apply = lambda r: _sym_apply(inv, r.reshape(-1, 3))
-            self.M = None
-            self.age = 0
-            self.n_builds += 1
-            self.t_builds += time.perf_counter() - t0
-            return
-        M = stiff_hessian(self.system, x, shift=self.shift)
+            M = None
+        else:
+            M = stiff_hessian(self.system, x, shift=self.shift)
         if self.kind == "amg":
             import pyamg
 
@@ -201,7 +201,7 @@ class StiffPreconditioner:
             self._ml = ml
             self._apply = self._vcycle if self.cycle == "own" else \
                 ml.aspreconditioner(cycle="V").matvec
-        else:
+        elif self.kind == "ilu":
             import scipy.sparse.linalg as spla
 
             self._apply = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10).solve

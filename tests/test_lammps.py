@@ -273,12 +273,9 @@ def test_dihedral_sign_convention(tmp_path, theta_deg):
 def test_force_curve_matches_mdfilm(tmp_path):
     """The same damped-dynamics indentation (linear gravity, no contact) in both codes: force
     curves within 3% above the smallest depths (scripts/compare_lammps.py; a few minutes)."""
-    import importlib.util
+    from script_import import load_script
 
-    spec = importlib.util.spec_from_file_location("compare_lammps",
-                                                  ROOT / "scripts" / "compare_lammps.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script("compare_lammps")
     s = mod.compare(tmp_path, plot=tmp_path / "lammps_vs_mdfilm.png", log=lambda s: None)
     assert s["depth_max_rel_difference"] < 1e-9
     assert s["records_compared"] >= 10

@@ -2,29 +2,14 @@
 
 scripts/regime4_study.py is a script, not part of the package: it is imported by path.
 """
-import importlib.util
-import os
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-_P = Path(__file__).resolve().parents[1] / "scripts" / "regime4_study.py"
-_spec = importlib.util.spec_from_file_location("regime4_study", _P)
-study = importlib.util.module_from_spec(_spec)
-sys.modules["regime4_study"] = study  # dataclasses look their module up
-# the script pins NUMBA_NUM_THREADS for its own workers at import; that must not leak into
-# this test process, where numba is already running (its next config reload would fail)
-_threads = os.environ.get("NUMBA_NUM_THREADS")
-try:
-    _spec.loader.exec_module(study)
-finally:
-    if _threads is None:
-        os.environ.pop("NUMBA_NUM_THREADS", None)
-    else:
-        os.environ["NUMBA_NUM_THREADS"] = _threads
+from script_import import load_script
+
+study = load_script("regime4_study")
 
 
 def test_ratio_at_interpolates_in_log_depth_and_refuses_outside():

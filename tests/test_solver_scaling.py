@@ -3,27 +3,13 @@ same scene, one row per solver and depth, the comparison against FIRE in the sum
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
-import os
-from pathlib import Path
 
-import numba  # noqa: F401  (initialised with this process's threads before the script pins 1)
 import pytest
 
-_P = Path(__file__).resolve().parents[1] / "scripts" / "solver_scaling.py"
-_spec = importlib.util.spec_from_file_location("solver_scaling", _P)
-scaling = importlib.util.module_from_spec(_spec)
-# the script pins NUMBA_NUM_THREADS for its own runs at import; that must not leak into this
-# test process, where numba is already running (its next config reload would fail)
-_threads = os.environ.get("NUMBA_NUM_THREADS")
-try:
-    _spec.loader.exec_module(scaling)
-finally:
-    if _threads is None:
-        os.environ.pop("NUMBA_NUM_THREADS", None)
-    else:
-        os.environ["NUMBA_NUM_THREADS"] = _threads
+from script_import import load_script
+
+scaling = load_script("solver_scaling")
 
 
 def test_scene_family_is_the_r8_film():

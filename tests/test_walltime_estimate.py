@@ -4,7 +4,6 @@ what they say from synthetic inputs, the iteration timing leaves the run's state
 tiny run's run.log revises the estimate after every record. No timed assertion."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import re
@@ -21,11 +20,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 
 def _fit_script():
-    spec = importlib.util.spec_from_file_location("walltime_fit",
-                                                  ROOT / "scripts" / "walltime_fit.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from script_import import load_script
+
+    return load_script("walltime_fit")
 
 
 def test_constants_are_the_fit():
