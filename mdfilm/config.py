@@ -212,7 +212,12 @@ class Domain:
     """``[domain]``, SI."""
 
     half_width: float  #: half the periodic box width in x [m]
-    spacing: float  #: lattice spacing a [m]
+    spacing: float  #: lattice spacing a [m]; on a graded mesh the far-field (bath) size
+    mesh: str = "lattice"  #: "lattice" (uniform, the paper's) | "graded" (fine at the probe)
+    min_spacing: float | str = AUTO  #: graded: element size at the probe [m]
+    film_spacing: float | str = AUTO  #: graded: largest element size in the film [m]
+    grading: float = 1.2  #: graded: growth of the element size per ring [-]
+    edge_band: float | str = AUTO  #: graded: width inside the film edge kept at one size [m]
 
 
 @dataclass(frozen=True)
@@ -536,6 +541,12 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
     "domain": {
         "half_width": _number(_LEN, lo=0),
         "spacing": _number(_LEN, lo=0),
+        "mesh": _choice("lattice", "graded"),
+        "min_spacing": _number(_LEN, lo=0, auto=True),
+        "film_spacing": _number(_LEN, lo=0, auto=True),
+        "grading": _number("growth factor per ring", lo=1.0, hi=2.0, lo_open=False,
+                           hint="1.1-1.3 keeps neighbouring elements alike"),
+        "edge_band": _number(_LEN, lo=0, lo_open=False, auto=True),
     },
     "indenter": {
         "radius": _number(_LEN, lo=0, hint="a point indenter (radius 0) is not supported"),
@@ -712,6 +723,12 @@ class Config:
 
     @property
     def n_particles(self) -> int:
+        """Particles of the scene's mesh: the lattice's exactly, a graded mesh's estimated
+        from its size field (:func:`mdfilm.mesh.graded_node_estimate`, within ~10 %)."""
+        if self.domain.mesh == "graded":
+            from .mesh import graded_node_estimate
+
+            return graded_node_estimate(self)
         nx, ny = self.lattice_shape
         return nx * ny
 
@@ -978,6 +995,9 @@ def _check_lattice(cfg: Config) -> None:
                   f"l_c = {_mm(lc)})",
                   "the liquid must extend a few capillary lengths beyond the film's edge "
                   "(R + 4 l_c recommended)")
+    if d.mesh == "graded":
+        _check_graded(cfg)
+        return
     nx, ny = cfg.lattice_shape
     n = nx * ny
     if n > MAX_PARTICLES:
@@ -986,6 +1006,37 @@ def _check_lattice(cfg: Config) -> None:
                   f"a lattice of at most {MAX_PARTICLES:,} particles",
                   f"this domain needs nx x ny = {nx} x {ny} = {n:,} particles, roughly "
                   f"{gb:.3g} GB of memory; coarsen domain.spacing or shrink domain.half_width")
+
+
+def _check_graded(cfg: Config) -> None:
+    """A graded mesh's sizes and the terms it can carry."""
+    from .mesh import graded_sizes
+
+    err, d = _err(cfg), cfg.domain
+    h = graded_sizes(cfg)
+    if d.min_spacing != AUTO and h["min_spacing"] > d.spacing:
+        raise err("domain.min_spacing", d.min_spacing,
+                  f"at most domain.spacing = {_mm(d.spacing)} (the far-field size)",
+                  "the mesh is finest at the probe and coarsens away from it")
+    if d.film_spacing != AUTO and not (h["min_spacing"] <= h["film_spacing"] <= d.spacing):
+        raise err("domain.film_spacing", d.film_spacing,
+                  f"between domain.min_spacing = {_mm(h['min_spacing'])} and domain.spacing = "
+                  f"{_mm(d.spacing)}")
+    if cfg.film.model == "lattice":
+        raise err("film.model", "lattice",
+                  '"tension_field" on domain.mesh = "graded"',
+                  "the Seung-Nelson bond sheet is isotropic only on equilateral triangles; a "
+                  "graded mesh's sheet needs per-triangle elasticity (tension_field)")
+    if cfg.physics.contact == "on":
+        raise err("physics.contact", "on", '"auto" or "off" on domain.mesh = "graded"',
+                  "self-contact with a cut-off from the local element size is not "
+                  "implemented on graded meshes")
+    n = cfg.n_particles
+    if n > MAX_PARTICLES:
+        raise err("domain.min_spacing", d.min_spacing,
+                  f"a mesh of at most {MAX_PARTICLES:,} particles",
+                  f"this graded mesh needs about {n:,} nodes; coarsen domain.spacing, "
+                  "domain.film_spacing or domain.min_spacing, or raise domain.grading")
 
 
 def _check_depths_and_dt(cfg: Config) -> None:

@@ -33,68 +33,32 @@ Topology (all ``int64``)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from .mesh import Mesh, hinges_of, lattice_reference, topology
 from .units import SQRT3
 
 
 @dataclass(frozen=True)
-class Lattice:
-    """A periodic triangular lattice in reduced units (lengths in ``a``).
+class Lattice(Mesh):
+    """The periodic triangular lattice: a uniform :class:`~mdfilm.mesh.Mesh` (lengths in
+    ``a``) whose reference geometry holds the equilateral constants exactly.
 
-    Attributes
+    Attributes (besides :class:`~mdfilm.mesh.Mesh`'s)
     ----------
-    positions : (N, 3) float64
-        Flat-state positions, reduced units.
-    box : (2,) float64
-        Periodic lengths ``(Lx, Ly)`` in reduced units.
-    is_sheet : (N,) bool
-        True for particles within the film radius of the centre.
-    bonds, bond_is_sheet, triangles, triangle_is_sheet, hinges, edge_ring
-        See the module docstring.
     nx, ny : int
         Columns and rows.
     """
 
-    positions: np.ndarray
-    box: np.ndarray
-    is_sheet: np.ndarray
-    bonds: np.ndarray
-    bond_is_sheet: np.ndarray
-    triangles: np.ndarray
-    triangle_is_sheet: np.ndarray
-    hinges: np.ndarray
-    edge_ring: np.ndarray
-    nx: int
-    ny: int
-    film_radius: float = field(default=0.0)
-
-    @property
-    def n(self) -> int:
-        return self.positions.shape[0]
+    nx: int = 0
+    ny: int = 0
 
     @property
     def centre_index(self) -> int:
         """Index of the particle at the origin (on the indenter's axis)."""
         return (self.ny // 2) * self.nx + self.nx // 2
-
-    @property
-    def n_sheet(self) -> int:
-        return int(self.is_sheet.sum())
-
-    @property
-    def sheet_bonds(self) -> np.ndarray:
-        return self.bonds[self.bond_is_sheet]
-
-    @property
-    def liquid_bonds(self) -> np.ndarray:
-        return self.bonds[~self.bond_is_sheet]
-
-    @property
-    def sheet_triangles(self) -> np.ndarray:
-        return self.triangles[self.triangle_is_sheet]
 
     @property
     def area_per_particle(self) -> float:
@@ -163,58 +127,25 @@ def build_lattice(nx: int, ny: int | None = None, film_radius: float = 0.0) -> L
 
     d2 = pos[:, 0] ** 2 + pos[:, 1] ** 2
     is_sheet = d2 <= film_radius**2 + 1e-9
-    bond_is_sheet = is_sheet[bonds[:, 0]] & is_sheet[bonds[:, 1]]
-    triangle_is_sheet = is_sheet[triangles].all(axis=1)
-    hinges = _hinges(triangles, triangle_is_sheet)
-    liquid_neighbour = np.zeros(nx * ny, dtype=bool)
-    b = bonds
-    mixed = is_sheet[b[:, 0]] != is_sheet[b[:, 1]]
-    liquid_neighbour[b[mixed].ravel()] = True
-    edge_ring = np.flatnonzero(is_sheet & liquid_neighbour).astype(np.int64)
+    topo = topology(pos, triangles, bonds, is_sheet)
     return Lattice(
         positions=pos,
         box=np.array([float(nx), float(ny) * h]),
         is_sheet=is_sheet,
         bonds=bonds,
-        bond_is_sheet=bond_is_sheet,
         triangles=triangles,
-        triangle_is_sheet=triangle_is_sheet,
-        hinges=hinges,
-        edge_ring=edge_ring,
+        film_radius=float(film_radius),
+        kind="lattice",
+        uniform=True,
         nx=nx,
         ny=ny,
-        film_radius=float(film_radius),
+        **topo,
+        **lattice_reference(nx * ny, bonds, triangles, topo["hinges"]),
     )
 
 
-def _hinges(triangles: np.ndarray, triangle_is_sheet: np.ndarray) -> np.ndarray:
-    """Pairs of sheet triangles sharing an edge, as ``(i, j, k, l)`` (see module docstring)."""
-    tris = triangles[triangle_is_sheet]
-    if len(tris) == 0:
-        return np.zeros((0, 4), dtype=np.int64)
-    # For each directed edge (u -> v) of a CCW triangle, the opposite vertex. The neighbour
-    # across that edge traverses it as (v -> u).
-    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
-    starts = np.concatenate([a, b, c])
-    ends = np.concatenate([b, c, a])
-    opp = np.concatenate([c, a, b])
-    n = int(triangles.max()) + 1
-    key = starts * n + ends
-    order = np.argsort(key)
-    skey = key[order]
-    rev = ends * n + starts
-    pos_ = np.searchsorted(skey, rev)
-    pos_ = np.minimum(pos_, len(skey) - 1)
-    found = skey[pos_] == rev
-    # keep each shared edge once: the direction with start < end
-    keep = found & (starts < ends)
-    j = starts[keep]
-    k = ends[keep]
-    i = opp[keep]
-    l = opp[order[pos_[keep]]]
-    # triangle (i, j, k) is CCW with edge j->k; the other triangle has edge k->j and vertex l,
-    # i.e. it is (l, k, j) read CCW.
-    return np.stack([i, j, k, l], 1).astype(np.int64)
+#: kept for callers of the old name
+_hinges = hinges_of
 
 
 def lattice_for_domain(half_width: float, spacing: float, film_radius: float) -> Lattice:

@@ -532,10 +532,14 @@ class _RunSetup:
 
     def _check_budget(self) -> None:
         """Refuse, before allocating, a run that does not fit in the memory it may use."""
-        nx, ny = self.cfg.lattice_shape
         p = self.cfg.protocol
         n_rec = 2 * p.n_depths - 1 if p.unload else p.n_depths
-        problem = budget_problem(nx * ny, n_rec, (nx, ny))
+        if self.cfg.domain.mesh == "graded":
+            n = self.cfg.n_particles
+            problem = budget_problem(n, n_rec, None)
+        else:
+            nx, ny = self.cfg.lattice_shape
+            problem = budget_problem(nx * ny, n_rec, (nx, ny))
         if problem:
             raise RunSetupError(problem, "config")
 

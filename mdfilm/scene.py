@@ -20,7 +20,7 @@ from .forces.base import Decision  # noqa: F401  (re-exported: the scene's decis
 from .forces.contact import CONTACT_DEPTH  # noqa: F401  (re-exported)
 from .forces.gravity_linear import AIRY_SLOPE, TILT_SLOPE  # noqa: F401  (re-exported)
 from .forces.indenter import MIN_INDENTER_RADIUS
-from .lattice import Lattice, lattice_for_domain
+from .mesh import Mesh, mesh_for_config
 from .system import System
 from .units import SQRT3, ReducedUnits
 
@@ -60,15 +60,19 @@ class SceneParameters:
     curvature_length: float = 0.0
 
     @classmethod
-    def from_config(cls, cfg, **extra):
+    def from_config(cls, cfg, probe_spacing: float = 1.0, **extra):
+        """``probe_spacing``: the element size at the probe in ``a`` (1 on the lattice; a
+        graded mesh's finest size), the length the contact sphere's floor and the auto
+        indenter stiffness are measured in."""
         film, liq, dom, ind = cfg.film, cfg.liquid, cfg.domain, cfg.indenter
         a = dom.spacing
+        h = float(probe_spacing)
         gamma = liq.surface_tension
         units = ReducedUnits(a, gamma)
         plateau = 2.0 * np.pi * film.radius * gamma / units.force  # 2 pi R gamma, reduced
         if ind.stiffness == "auto":
             # one particle carrying the plateau force sinks INDENTER_PENETRATION a into it
-            stiffness = plateau / INDENTER_PENETRATION**2
+            stiffness = plateau / (INDENTER_PENETRATION * h) ** 2
         else:
             stiffness = float(ind.stiffness)
         # A sphere narrower than the lattice pokes the film through a single vertex, and a
@@ -81,7 +85,7 @@ class SceneParameters:
                    youngs_2d=cfg.stretching_modulus / gamma,
                    bending_modulus=cfg.bending_modulus / (gamma * a * a),
                    weight_density=liq.density * liq.gravity * a * a / gamma,
-                   indenter_radius=max(ind.radius / a, MIN_INDENTER_RADIUS),
+                   indenter_radius=max(ind.radius / a, MIN_INDENTER_RADIUS * h),
                    requested_indenter_radius=ind.radius / a,
                    max_depth=ind.depth / a, indenter_stiffness=stiffness,
                    max_force=1.5 * plateau, curvature_length=cfg.curvature_length / a,
@@ -90,26 +94,33 @@ class SceneParameters:
 
 @dataclass
 class Scene(SceneParameters):
-    """A config resolved into reduced-unit parameters, a lattice and the term decisions.
+    """A config resolved into reduced-unit parameters, a mesh and the term decisions.
 
     Attributes (besides :class:`SceneParameters`'s)
     ----------
-    lattice : Lattice
+    mesh : Mesh
+        The uniform lattice (:class:`~mdfilm.lattice.Lattice`) or a graded mesh.
     decisions : dict[str, Decision]
         Keyed by term name, in the registry's evaluation order.
     """
 
-    lattice: Lattice | None = None
+    mesh: Mesh | None = None
     decisions: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_config(cls, cfg) -> "Scene":
-        dom = cfg.domain
-        s = super().from_config(cfg, lattice=lattice_for_domain(dom.half_width, dom.spacing,
-                                                                cfg.film.radius))
+        mesh = mesh_for_config(cfg)
+        h = 1.0 if mesh.uniform else mesh.spacing_near(
+            max(cfg.indenter.radius / cfg.domain.spacing, 3.0 * mesh.min_spacing))
+        s = super().from_config(cfg, probe_spacing=h, mesh=mesh)
         s.decisions = {name: term.decide(s) for name, term in TERMS.items()}
         return s
+
+    @property
+    def lattice(self) -> Mesh:
+        """The mesh (the name from when every scene was a lattice)."""
+        return self.mesh
 
     # ------------------------------------------------------------------ queries
     @property
@@ -139,7 +150,7 @@ class Scene(SceneParameters):
         adaptive = not self.config.run.threads
         if threads is None:
             threads = self.config.run.threads or None
-        lat = self.lattice
+        lat = self.mesh
         return System(lat.positions, lat.box, self.build_terms(),
                       mass=self.config.integrator.mass, threads=threads,
                       adaptive_threads=adaptive,

@@ -265,6 +265,9 @@ class Simulation(_Guards):
         pos = self.system.pos
         if self.gravity is not None:
             return self.gravity.volume(pos, self.system.box)
+        mesh = self.scene.mesh
+        if not mesh.uniform:  # each particle's lumped area
+            return -float((mesh.vertex_area * pos[:, 2]).sum())
         return -SQRT3 / 2.0 * float(pos[:, 2].sum())
 
     def edge_radius(self) -> float:

@@ -22,7 +22,7 @@ from mdfilm.analysis.reader import RunDir
 from mdfilm.analysis.report import analyze_run
 from mdfilm.config import parse_config
 from mdfilm.forces import Bending
-from mdfilm.forces.stretch import bond_kernel
+from mdfilm.forces._bonds import bond_kernel
 from mdfilm.forces.base import Term, virial_args
 
 from run_configs import tiny_config
@@ -87,7 +87,8 @@ def test_roles_by_what_the_terms_act_on(scene):
 
         def compute(self, pos, box, fbuf, ebuf, vbuf=None):
             v, want = virial_args(vbuf)
-            bond_kernel(pos, box, self.bonds, 0.3, 0.0, True, fbuf, ebuf, v, want)
+            w = np.ones(len(self.bonds))
+            bond_kernel(pos, box, self.bonds, 0.3, w, w, True, fbuf, ebuf, v, want)
             return float(ebuf.sum())
 
     from mdfilm.system import System

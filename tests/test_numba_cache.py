@@ -19,11 +19,11 @@ ROOT = Path(mdfilm.__file__).resolve().parent
 
 PROBE = r"""
 import numpy as np
-from mdfilm.forces.stretch import bond_kernel
+from mdfilm.forces._bonds import bond_kernel
 pos = np.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0]])
 fbuf = np.zeros((1, 2, 3)); ebuf = np.zeros(1)
-bond_kernel(pos, np.array([10.0, 10.0]), np.array([[0, 1]]), 2.0, 1.0, False, fbuf, ebuf,
-            np.zeros((1, 1, 6)), False)
+bond_kernel(pos, np.array([10.0, 10.0]), np.array([[0, 1]]), 2.0, np.ones(1), np.ones(1),
+            False, fbuf, ebuf, np.zeros((1, 1, 6)), False)
 print(repr(float(ebuf[0])))
 """
 
@@ -32,7 +32,7 @@ def test_the_cache_directory_is_keyed_on_the_current_sources():
     assert numba.config.CACHE_DIR == _numba_cache.CACHE_DIR
     assert Path(numba.config.CACHE_DIR).name == "numba-" + _numba_cache.source_key()
     names = {p.relative_to(ROOT).as_posix() for p in _numba_cache.kernel_sources()}
-    assert {"forces/stretch.py", "forces/stencil/kernels.py", "integrate.py"} <= names
+    assert {"forces/_bonds.py", "forces/stencil/kernels.py", "integrate.py"} <= names
 
 
 def _energy(pkg_root: Path, cache: Path, keyed: bool) -> float:
@@ -48,7 +48,7 @@ def test_a_changed_inline_helper_never_runs_stale(tmp_path):
     # a private copy of the package, so its sources can be edited
     pkg = tmp_path / "src"
     shutil.copytree(ROOT, pkg / "mdfilm", ignore=shutil.ignore_patterns("__pycache__"))
-    stretch = pkg / "mdfilm" / "forces" / "stretch.py"
+    stretch = pkg / "mdfilm" / "forces" / "_bonds.py"
     original = stretch.read_text()
     old = "return k - k * r0 * inv_r, 0.5 * k * dr * dr"
     assert old in original

@@ -102,7 +102,7 @@ def test_fused_is_indifferent_to_how_positions_are_wrapped():
 def test_fused_on_a_sheet_straddling_the_boundary_with_sheet_only_gravity():
     # a sheet disc centred on the x boundary (its bonds, triangles and hinges wrap), gravity
     # on the sheet only (the paper's variant), the indenter off the axis
-    from mdfilm.lattice import _hinges
+    from mdfilm.mesh import hinges_of as _hinges
 
     lat = build_lattice(20, None, 0.0)
     c = np.array([lat.box[0] / 2, 0.0])

@@ -93,8 +93,11 @@ def flat_strain(youngs_2d: float) -> float:
 def flat_liquid_area(lattice, youngs_2d: float) -> float:
     """Projected area of the liquid triangles in the relaxed flat state (``a^2``)."""
     eps0 = flat_strain(youngs_2d)
-    n_sheet_tri = int(np.count_nonzero(lattice.triangle_is_sheet))
-    sheet = n_sheet_tri * (np.sqrt(3.0) / 4.0) * (1.0 + eps0) ** 2
+    if getattr(lattice, "uniform", True):
+        n_sheet_tri = int(np.count_nonzero(lattice.triangle_is_sheet))
+        sheet = n_sheet_tri * (np.sqrt(3.0) / 4.0) * (1.0 + eps0) ** 2
+    else:  # any other mesh: the sheet triangles' own reference areas
+        sheet = float(lattice.triangle_area[lattice.triangle_is_sheet].sum()) * (1.0 + eps0) ** 2
     return float(lattice.box[0] * lattice.box[1] - sheet)
 
 

@@ -68,30 +68,35 @@ def central_diagonal(H, pairs, E, kn, kt):
             add_bond_block(H, p, kn[b], kt[b], E[b, 0], E[b, 1], E[b, 2])
 
 
-def bond_stiffness(r: np.ndarray, k: float, r0: float, kt_floor: float) -> np.ndarray:
+def bond_stiffness(r: np.ndarray, k, r0, kt_floor: float) -> np.ndarray:
     """Transverse stiffness (n,) of harmonic bonds ``k/2 (r - r0)^2`` at lengths ``r`` (n,):
     the tension ``k (1 - r0/r)``, at least ``kt_floor``; ``k`` for a zero rest length (or a
-    zero length, whose direction is undefined)."""
-    kt = np.full(len(r), k)
-    if r0 > 0.0:
-        m = r > 0.0
-        kt[m] = np.maximum(k * (1.0 - r0 / r[m]), kt_floor)
+    zero length, whose direction is undefined). ``k``, ``r0``: scalars or (n,) per bond."""
+    k = np.broadcast_to(np.asarray(k, float), r.shape)
+    r0 = np.broadcast_to(np.asarray(r0, float), r.shape)
+    kt = k.copy()
+    m = (r > 0.0) & (r0 > 0.0)
+    kt[m] = np.maximum(k[m] * (1.0 - r0[m] / r[m]), kt_floor)
     return kt
 
 
-def bond_hessian_blocks(H, pos, box, bonds, k: float, r0: float, kt_floor: float) -> None:
+def bond_hessian_blocks(H, pos, box, bonds, k, r0, kt_floor: float) -> None:
     """Diagonal Hessian blocks of harmonic bonds ``k/2 (r - r0)^2`` into ``H`` (N, 3, 3):
-    ``k`` along the bond, :func:`bond_stiffness` across it (``bonds`` (n, 2) int64)."""
+    ``k`` along the bond, :func:`bond_stiffness` across it (``bonds`` (n, 2) int64; ``k``,
+    ``r0`` scalars or per bond)."""
     E, r = pair_directions(pos, box, bonds)
-    central_diagonal(H, bonds, E, np.full(len(r), k), bond_stiffness(r, k, r0, kt_floor))
+    central_diagonal(H, bonds, E, np.array(np.broadcast_to(k, r.shape), dtype=np.float64),
+                     bond_stiffness(r, k, r0, kt_floor))
 
 
-def bond_hessian_sparse(pos, box, bonds, k: float, r0: float):
+def bond_hessian_sparse(pos, box, bonds, k, r0):
     """Triplets of harmonic bonds ``k/2 (r - r0)^2``: the exact bond Hessian
     ``k e e^T + k (1 - r0/r) (I - e e^T)``, its transverse part clipped at zero (a compressed
-    bond's negative transverse stiffness); ``k I`` for a zero rest length."""
+    bond's negative transverse stiffness); ``k I`` for a zero rest length (``k``, ``r0``
+    scalars or per bond)."""
     E, r = pair_directions(pos, box, bonds)
-    return central_triplets(bonds, E, np.full(len(r), k), bond_stiffness(r, k, r0, 0.0))
+    return central_triplets(bonds, E, np.array(np.broadcast_to(k, r.shape), dtype=np.float64),
+                            bond_stiffness(r, k, r0, 0.0))
 
 
 def block_triplets(idx: np.ndarray, blocks: np.ndarray):

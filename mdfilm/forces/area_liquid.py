@@ -59,19 +59,21 @@ DEFAULT_REGULARIZATION = 0.01
 
 
 @nb.njit(inline="always", cache=True, fastmath=True)
-def _area_element(G, F, j, w, beta, k8):
+def _area_element(G, F, j, w, beta, k8, qa, qb, qc):
     """One triangle's ``w A + (kappa/8) S/|m| - beta |r_01|^2`` (gamma = 1; the constant
-    ``-kappa A_REF`` is left to the caller) from its edge vectors ``G[:, j]``: returns the
-    energy and writes the forces on vertices 1 and 2 into ``F[:, j]``."""
+    ``-kappa A_0`` is left to the caller) from its edge vectors ``G[:, j]``, with
+    ``S = q_a |e01|^2 + q_b |e02|^2 + q_c |e12|^2`` (``q = 4 A_0 cot`` of the reference
+    angle opposite each edge: 1 on the equilateral reference): returns the energy and writes
+    the forces on vertices 1 and 2 into ``F[:, j]``."""
     # e01 = a, e02 = b, e12 = c
     ax, ay, az, bx, by, bz = G[0, j], G[1, j], G[2, j], G[3, j], G[4, j], G[5, j]
     cx, cy, cz = bx - ax, by - ay, bz - az
-    # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_REF)
+    # m = e01 x e02, |m| = 2 A; in |m|: U = w |m|/2 + (kappa/8) S/|m| (- kappa A_0)
     mx, my, mz = cross(ax, ay, az, bx, by, bz)
     m2 = mx * mx + my * my + mz * mz
     im = 1.0 / np.sqrt(m2)
     a2 = ax * ax + ay * ay + az * az
-    S = a2 + bx * bx + by * by + bz * bz + cx * cx + cy * cy + cz * cz
+    S = qa * a2 + qb * (bx * bx + by * by + bz * bz) + qc * (cx * cx + cy * cy + cz * cz)
     # dU/dm = q = (w/2 - (kappa/8) S/|m|^2) m/|m|; d|m| . dr0 = q . (e12 x dr0) etc.
     um = (0.5 * w - k8 * S * im * im) * im
     qx, qy, qz = um * mx, um * my, um * mz
@@ -79,22 +81,25 @@ def _area_element(G, F, j, w, beta, k8):
     # -beta |e01|^2, the sheet edge's third measured on the sheet edge 0-1: 2 beta e01 on 1
     s = 2.0 * beta
     # grad_1 = e02 x q, grad_2 = q x e01 (and grad_0 = -grad_1 - grad_2)
-    F[0, j] = s * ax - (by * qz - bz * qy + uS * (ax - cx))
-    F[1, j] = s * ay - (bz * qx - bx * qz + uS * (ay - cy))
-    F[2, j] = s * az - (bx * qy - by * qx + uS * (az - cz))
-    F[3, j] = -(qy * az - qz * ay + uS * (cx + bx))
-    F[4, j] = -(qz * ax - qx * az + uS * (cy + by))
-    F[5, j] = -(qx * ay - qy * ax + uS * (cz + bz))
+    F[0, j] = s * ax - (by * qz - bz * qy + uS * (qa * ax - qc * cx))
+    F[1, j] = s * ay - (bz * qx - bx * qz + uS * (qa * ay - qc * cy))
+    F[2, j] = s * az - (bx * qy - by * qx + uS * (qa * az - qc * cz))
+    F[3, j] = -(qy * az - qz * ay + uS * (qc * cx + qb * bx))
+    F[4, j] = -(qz * ax - qx * az + uS * (qc * cy + qb * by))
+    F[5, j] = -(qx * ay - qy * ax + uS * (qc * cz + qb * bz))
     return (0.5 * w * m2 + k8 * S) * im - beta * a2
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
-def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vbuf,
-                       want_virial):
-    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_REF) - beta_T |r_1 - r_0|^2]``
-    (gamma = 1), blocked (:mod:`._triangles`).
+def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, shape, area0, fbuf, ebuf,
+                       vbuf, want_virial):
+    """``U = sum_T [w_T A_T + kappa (S_T/(16 A_T) - A_0,T) - beta_T |r_1 - r_0|^2]``
+    (gamma = 1), blocked (:mod:`._triangles`); ``shape`` (3, nt) the edges' ``q`` of
+    :func:`_area_element`, ``area0`` (nt,) the reference areas.
 
-    ``kappa (S/(16 A) - sqrt3/4)`` is ``kappa A_REF (S/(4 sqrt3 A) - 1)`` written out.
+    ``kappa (S/(16 A) - A_0)`` is ``kappa A_0 (D/A - 1)``, ``D = (1/4) sum cot_0 |e|^2`` the
+    Dirichlet energy of the map from the reference triangle (``D >= A``, equality for a
+    similarity); on the equilateral reference ``kappa A_REF (S/(4 sqrt3 A) - 1)``.
     ``error_model="numpy"``: no ZeroDivisionError check in the SIMD loop (a degenerate
     triangle gives inf, as before).
     """
@@ -109,10 +114,16 @@ def area_liquid_kernel(pos, box, tris, weight, edge_share, kappa, fbuf, ebuf, vb
             n = gather_edges(pos, tris, t0, hi, G, Lx, Ly, iLx, iLy)
             w = weight[t0:t0 + n]  # views: no negative-index check in the SIMD loop
             beta = edge_share[t0:t0 + n]
+            qa = shape[0, t0:t0 + n]
+            qb = shape[1, t0:t0 + n]
+            qc = shape[2, t0:t0 + n]
             for j in range(n):  # SIMD across the block's triangles
-                e += _area_element(G, F, j, w[j], beta[j], k8)
+                e += _area_element(G, F, j, w[j], beta[j], k8, qa[j], qb[j], qc[j])
             scatter_block(fbuf, vbuf, c, tris, t0, n, G, F, want_virial)
-        ebuf[c] = e - kappa * A_REF * (hi - lo)
+        a0 = 0.0
+        for t in range(lo, hi):
+            a0 += area0[t]
+        ebuf[c] = e - kappa * a0
 
 
 @nb.njit(cache=True)
@@ -190,7 +201,7 @@ class AreaLiquid(TriangleTerm):
     block_kernel = staticmethod(_area_blocks)
 
     def __init__(self, triangles, weight, edge_share, regularization=DEFAULT_REGULARIZATION,
-                 surface_tension: float = 1.0):
+                 surface_tension: float = 1.0, shape=None, area0=None):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.surface_tension = float(surface_tension)
         self.weight = np.ascontiguousarray(weight, dtype=np.float64) * self.surface_tension
@@ -198,6 +209,12 @@ class AreaLiquid(TriangleTerm):
                            * self.surface_tension)
         self.regularization = float(regularization)
         self.kappa = self.regularization * self.surface_tension
+        nt = len(self.triangles)
+        #: (3, nt) the regulariser's edge weights q = 4 A_0 cot_0 (edges 01, 02, 12); 1 on
+        #: the equilateral reference. (nt,) the reference areas A_0.
+        self.shape = np.ascontiguousarray(np.ones((3, nt)) if shape is None else shape, float)
+        self.area0 = np.ascontiguousarray(np.full(nt, A_REF) if area0 is None else area0, float)
+        self.uniform = shape is None
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -236,8 +253,19 @@ class AreaLiquid(TriangleTerm):
     @classmethod
     def from_lattice(cls, lattice, regularization=DEFAULT_REGULARIZATION,
                      weighting: str = "springs_match", surface_tension: float = 1.0):
+        """The term on a mesh (the lattice, or any :class:`~mdfilm.mesh.Mesh`: there the
+        sheet edge's share and the regulariser come from each triangle's reference shape)."""
         tris, w, beta = cls.triangle_weights(lattice, weighting)
-        return cls(tris, w, beta, regularization, surface_tension)
+        if getattr(lattice, "uniform", True):
+            return cls(tris, w, beta, regularization, surface_tension)
+        from ..mesh import triangle_geometry
+
+        area0, cot = triangle_geometry(lattice.positions, lattice.box, tris)
+        # the springs' share of the sheet edge 0-1: (1/4) cot of the angle at vertex 2
+        if weighting == "springs_match":
+            beta = np.where(beta != 0.0, 0.25 * cot[:, 2], 0.0)
+        shape = 4.0 * area0[None, :] * cot[:, [2, 1, 0]].T  # edges 01, 02, 12
+        return cls(tris, w, beta, regularization, surface_tension, shape, area0)
 
     @classmethod
     def decide(cls, scene):
@@ -264,7 +292,7 @@ class AreaLiquid(TriangleTerm):
 
     # ------------------------------------------------------------------ numbers
     def _kernel_args(self):
-        return (self.weight, self.edge_share, self.kappa)
+        return (self.weight, self.edge_share, self.kappa, self.shape, self.area0)
 
     def _block_args(self):
         return (self.weight, self.kappa)
@@ -296,7 +324,17 @@ class AreaLiquid(TriangleTerm):
         ``~kappa/A``."""
         if len(self.triangles) == 0:
             return 0.0
-        return self.bound(float(self.weight.max()), self.kappa / self.surface_tension)
+        if self.uniform:
+            return self.bound(float(self.weight.max()), self.kappa / self.surface_tension)
+        # any other mesh: the same per-triangle terms, each scaled by its shape factor
+        # sum|cot_0| / sqrt3 (1 on the equilateral reference: the stiffness scales as |b|^2/A),
+        # summed over the triangles at each vertex
+        cot = self.shape / (4.0 * self.area0[None, :])
+        f = np.abs(cot).sum(axis=0) / SQRT3
+        per = f * (self.weight / self.surface_tension / SQRT3
+                   + self.kappa / self.surface_tension / A_REF)
+        rows = np.bincount(self.triangles.ravel(), weights=np.repeat(per, 3))
+        return 2.0 * float(rows.max())
 
     @staticmethod
     def bound(weight_max: float, kappa: float) -> float:

@@ -34,8 +34,9 @@ def _unit(mx, my, mz):
 
 
 @nb.njit(parallel=True, cache=True)
-def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
-    """``U = C (1 - n_a . n_b)`` per hinge."""
+def bending_kernel(pos, box, hinges, C, hw, fbuf, ebuf, vbuf, want_virial):
+    """``U = C hw_h (1 - n_a . n_b)`` per hinge (``hw`` (nh,) relative hinge weights, 1 on
+    the lattice)."""
     nchunk = fbuf.shape[0]
     nh = hinges.shape[0]
     Lx, Ly = box[0], box[1]
@@ -58,9 +59,10 @@ def bending_kernel(pos, box, hinges, C, fbuf, ebuf, vbuf, want_virial):
             # g1 = C (n2 - c n1)/|m1|, g2 = C (n1 - c n2)/|m2|: forces are C grad(c)
             g1x, g1y, g1z, ec = hinge_term(n1x, n1y, n1z, n2x, n2y, n2z)
             g2x, g2y, g2z, _ = hinge_term(n2x, n2y, n2z, n1x, n1y, n1z)
-            e += C * ec
-            s1 = C * im1
-            s2 = C * im2
+            Ch = C * hw[h]
+            e += Ch * ec
+            s1 = Ch * im1
+            s2 = Ch * im2
             g1x, g1y, g1z = s1 * g1x, s1 * g1y, s1 * g1z
             g2x, g2y, g2z = s2 * g2x, s2 * g2y, s2 * g2z
             # from triangle a: f_j = b1 x g1, f_k = g1 x a1; from b: f_k += b2 x g2,
@@ -101,14 +103,14 @@ def _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy):
 
 
 @nb.njit(cache=True)
-def bending_hessian(H, pos, box, hinges, C):
+def bending_hessian(H, pos, box, hinges, C, w):
     """Out-of-plane estimate of each hinge's diagonal blocks: ``theta ~ g . dz`` with
     ``|g_p| ~ 1/h``, ``h = sqrt(3)/2``, so a block ``C (4/3) n n^T`` on each of the four
-    particles (``n`` the normal of the hinge's first triangle)."""
+    particles (``n`` the normal of the hinge's first triangle), times the hinge's weight."""
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    c = C * 4.0 / 3.0
     for h in range(hinges.shape[0]):
+        c = C * w[h] * 4.0 / 3.0
         nx, ny, nz, nn = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
         if nn == 0.0:
             continue
@@ -119,11 +121,11 @@ def bending_hessian(H, pos, box, hinges, C):
 
 
 @nb.njit(cache=True)
-def bending_sparse(pos, box, hinges, C):
+def bending_sparse(pos, box, hinges, C, w):
     """(rows, cols, vals), 144 a hinge: the flat hinge's rank-one stiffness
     ``C (4/3) g g^T (x) n n^T`` with ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` (``theta ~
     g . dz (2/sqrt(3))``; ``n`` the first triangle's normal): exact for a flat equilateral
-    hinge, positive semi-definite everywhere."""
+    hinge, positive semi-definite everywhere (times the hinge's weight ``w``)."""
     nh = hinges.shape[0]
     rows = np.empty(144 * nh, np.int64)
     cols = np.empty(144 * nh, np.int64)
@@ -131,9 +133,9 @@ def bending_sparse(pos, box, hinges, C):
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     sign = np.array([1.0, -1.0, -1.0, 1.0])
-    c = C * 4.0 / 3.0
     at = 0
     for h in range(nh):
+        c = C * w[h] * 4.0 / 3.0
         mx, my, mz, mm = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
         n = (mx / mm, my / mm, mz / mm)
         for p in range(4):
@@ -157,15 +159,33 @@ class Bending(Term):
         ``(i, j, k, l)`` per shared edge ``j-k`` (see :mod:`mdfilm.lattice`).
     bending_modulus : float
         ``B = E t^3 / (12 (1 - nu^2))`` in units of ``gamma a^2``.
+    weight : (nh,) float64, optional
+        Each hinge's weight relative to Seung–Nelson's ``C = (2/sqrt 3) B``:
+        ``(sqrt 3 / 2) |e|^2 / (A_1 + A_2)`` (Grinspun et al. 2003,
+        :attr:`mdfilm.mesh.Mesh.hinge_weight`), 1 on the lattice (the default).
     """
 
     name = "bending"
     internal = True
 
-    def __init__(self, hinges: np.ndarray, bending_modulus: float):
+    def __init__(self, hinges: np.ndarray, bending_modulus: float, weight=None,
+                 height=None):
         self.hinges = np.ascontiguousarray(hinges, dtype=np.int64)
         self.bending_modulus = float(bending_modulus)
         self.C = self.hinge_constant(self.bending_modulus)
+        nh = len(self.hinges)
+        w = np.ones(nh) if weight is None else np.asarray(weight, float)
+        self.weight = np.array(np.broadcast_to(w, (nh,)), dtype=np.float64)
+        self.uniform = bool(nh == 0 or np.all(self.weight == 1.0))
+        # Gershgorin as in bound(): per hinge 4 C w / h^2 (h its triangles' smaller height,
+        # sqrt(3)/2 on the lattice) on each of its four particles, summed per particle
+        if self.uniform or height is None:
+            self._row = 12.0 * 4.0 / 0.75 if nh else 0.0
+        else:
+            per = 4.0 * self.weight / np.asarray(height, float) ** 2
+            n = int(self.hinges.max()) + 1
+            self._row = float(np.bincount(self.hinges.ravel(), weights=np.repeat(per, 4),
+                                          minlength=n).max())
 
     @classmethod
     def decide(cls, scene):
@@ -176,7 +196,11 @@ class Bending(Term):
 
     @classmethod
     def build(cls, scene):
-        return cls(scene.lattice.hinges, scene.bending_modulus)
+        mesh = scene.mesh
+        if mesh.uniform:
+            return cls(mesh.hinges, scene.bending_modulus)
+        return cls(mesh.hinges, scene.bending_modulus, SQRT3 / 2.0 * mesh.hinge_weight,
+                   hinge_height(mesh))
 
     @staticmethod
     def hinge_constant(bending_modulus: float) -> float:
@@ -207,21 +231,44 @@ class Bending(Term):
         if len(self.hinges) == 0 or self.C == 0.0:
             return 0.0
         v, want = virial_args(vbuf)
-        bending_kernel(pos, box, self.hinges, self.C, fbuf, ebuf, v, want)
+        bending_kernel(pos, box, self.hinges, self.C, self.weight, fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
     def omega2_bound(self):
-        return self.bound(self.C) if len(self.hinges) else 0.0
+        if not len(self.hinges):
+            return 0.0
+        return self.bound(self.C) if self.uniform else self.C * self._row
 
     def hessian_blocks(self, pos, box, H):
         if self.C > 0:
-            bending_hessian(H, pos, box, self.hinges, self.C)
+            bending_hessian(H, pos, box, self.hinges, self.C, self.weight)
 
     def hessian_sparse(self, pos, box):
         if self.C <= 0 or len(self.hinges) == 0:
             return EMPTY
-        return bending_sparse(pos, box, self.hinges, self.C)
+        return bending_sparse(pos, box, self.hinges, self.C, self.weight)
 
     def params(self):
         return {"bending_modulus": self.bending_modulus, "C": self.C,
                 "n_hinges": len(self.hinges)}
+
+
+def hinge_height(mesh) -> np.ndarray:
+    """(nh,) each hinge's mean triangle height over its shared edge (``a``),
+    ``(A_1 + A_2) / |e|`` in the reference state (sqrt(3)/2 on the lattice): the length the
+    omega bound divides by (on a quality mesh the two heights differ by a bounded factor)."""
+    h = mesh.hinges
+    if len(h) == 0:
+        return np.zeros(0)
+    e2 = mesh.rest_length[_bond_index(mesh, h[:, 1], h[:, 2])] ** 2
+    pair_area = e2 / mesh.hinge_weight  # hinge_weight = |e|^2 / (A_1 + A_2)
+    return pair_area / np.sqrt(e2)
+
+
+def _bond_index(mesh, u, v):
+    n = mesh.n
+    b = mesh.bonds
+    key = np.minimum(b[:, 0], b[:, 1]) * n + np.maximum(b[:, 0], b[:, 1])
+    order = np.argsort(key)
+    q = np.minimum(u, v) * n + np.maximum(u, v)
+    return order[np.searchsorted(key[order], q)]

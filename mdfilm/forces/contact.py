@@ -95,6 +95,11 @@ class Contact(Term):
     @classmethod
     def decide(cls, scene):
         phy = scene.config.physics
+        if not getattr(scene.mesh, "uniform", True):
+            # the cut-off is one length in a; a graded mesh would need it per pair from the
+            # local element size (config validation refuses contact = "on" there)
+            return Decision(False, "graded mesh: self-contact not implemented (its cut-off "
+                                   "would have to follow the local element size)")
         if phy.contact != "auto":
             return Decision(phy.contact == "on", f"[physics] contact = {phy.contact!r}")
         ratio = scene.max_depth / scene.curvature_length

@@ -1,6 +1,7 @@
 """Gravity for small slopes: ``F_z = -(sqrt(3)/2) a^2 rho g z`` on each particle.
 
-Each particle carries its flat reference area ``A0 = sqrt(3)/2 a^2`` of liquid column: the
+Each particle carries its flat reference area ``A0 = sqrt(3)/2 a^2`` of liquid column (on any
+mesh its lumped area, a third of its triangles' areas, :attr:`mdfilm.mesh.Mesh.vertex_area`): the
 energy is ``sum_i (1/2) rho g A0 z_i^2`` and the lifted volume it weights is
 ``V = -sum_i A0 z_i``, so that at equilibrium the indenter force equals ``rho g V``
 (Archimedes). Valid while the slope is small (a tilted area element lifts less liquid than its
@@ -59,9 +60,9 @@ def gravity_omega2(params, model: str) -> float:
 
 @nb.njit(cache=True)
 def z_hessian(H, members, kz):
-    """``kz`` into the zz block of each member (once per membership)."""
+    """``kz[m]`` into the zz block of each member (once per membership)."""
     for m in range(members.shape[0]):
-        H[members[m], 2, 2] += kz
+        H[members[m], 2, 2] += kz[m]
 
 
 @nb.njit(inline="always", cache=True)
@@ -72,7 +73,9 @@ def gravity_force(z, kg):
 
 
 @nb.njit(parallel=True, cache=True)
-def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
+def gravity_linear_kernel(pos, members, kg, w, fbuf, ebuf, vbuf, want_virial):
+    """``U = sum_m (k_g w_m / 2) z_m^2`` over ``members`` (``w`` (n,) each member's area
+    relative to ``sqrt(3)/2``: 1 on the lattice)."""
     nchunk = fbuf.shape[0]
     n = members.shape[0]
     for c in prange(nchunk):
@@ -81,7 +84,7 @@ def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
         for m in range(lo, hi):
             i = members[m]
             z = pos[i, 2]
-            fz, en = gravity_force(z, kg)
+            fz, en = gravity_force(z, kg * w[m])
             e += en
             fbuf[c, i, 2] += fz
             if want_virial:  # external: W_i = r_i (x) f_i, absolute positions
@@ -90,10 +93,10 @@ def gravity_linear_kernel(pos, members, kg, fbuf, ebuf, vbuf, want_virial):
 
 
 @nb.njit(cache=True)
-def _sum_z(pos, members):
+def _sum_z(pos, members, w):
     s = 0.0
     for m in range(members.shape[0]):
-        s += pos[members[m], 2]
+        s += w[m] * pos[members[m], 2]
     return s
 
 
@@ -106,16 +109,24 @@ class GravityLinear(Term):
         Particles that feel gravity (all by default; sheet only in the paper's variant).
     weight_density : float
         ``rho g`` in units of ``gamma / a^2``, i.e. ``(a / l_c)^2``.
+    area : (n,) float64, optional
+        Each member's lumped reference area (``a^2``); ``sqrt(3)/2`` on the lattice (the
+        default).
     """
 
     name = "gravity_linear"
     internal = False
 
-    def __init__(self, members: np.ndarray, weight_density: float):
+    def __init__(self, members: np.ndarray, weight_density: float, area=None):
         self.members = np.ascontiguousarray(members, dtype=np.int64)
         self.weight_density = float(weight_density)
         self.area = SQRT3 / 2.0
         self.kg = self.area * self.weight_density
+        n = len(self.members)
+        #: (n,) each member's area relative to sqrt(3)/2 (exactly 1 on the lattice)
+        self.weight = (np.ones(n) if area is None else
+                       np.array(np.broadcast_to(area, (n,)), dtype=np.float64) / self.area)
+        self.uniform = bool(area is None or np.all(self.weight == 1.0))
 
     @classmethod
     def decide(cls, scene):
@@ -124,9 +135,11 @@ class GravityLinear(Term):
     @classmethod
     def build(cls, scene):  # every particle, or the sheet's (the paper's variant)
         everyone = scene.config.physics.gravity_on == "interface"
-        lat = scene.lattice
-        return cls(np.arange(lat.n) if everyone else np.flatnonzero(lat.is_sheet),
-                   scene.weight_density)
+        mesh = scene.mesh
+        members = np.arange(mesh.n) if everyone else np.flatnonzero(mesh.is_sheet)
+        if mesh.uniform:
+            return cls(members, scene.weight_density)
+        return cls(members, scene.weight_density, mesh.vertex_area[members])
 
     @classmethod
     def omega2_of(cls, params):
@@ -142,22 +155,24 @@ class GravityLinear(Term):
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         v, want = virial_args(vbuf)
-        gravity_linear_kernel(pos, self.members, self.kg, fbuf, ebuf, v, want)
+        gravity_linear_kernel(pos, self.members, self.kg, self.weight, fbuf, ebuf, v, want)
         return float(ebuf.sum())
 
     def volume(self, pos, box) -> float:
         """Lifted volume ``-sum A0 z_i`` in ``a^3``, weighted as this term weights gravity."""
-        return -self.area * _sum_z(pos, self.members)
+        return -self.area * _sum_z(pos, self.members, self.weight)
 
     def omega2_bound(self):
-        return self.kg
+        if self.uniform or not len(self.members):
+            return self.kg
+        return self.kg * float(self.weight.max())
 
     def hessian_blocks(self, pos, box, H):
-        z_hessian(H, self.members, self.kg)
+        z_hessian(H, self.members, self.kg * self.weight)
 
     def hessian_sparse(self, pos, box):
-        dof = 3 * self.members + 2  # exact: k_g on each member's zz
-        return dof, dof.copy(), np.full(len(dof), self.kg)
+        dof = 3 * self.members + 2  # exact: k_g w_m on each member's zz
+        return dof, dof.copy(), self.kg * self.weight
 
     def params(self):
         return {"weight_density": self.weight_density, "k": self.kg,

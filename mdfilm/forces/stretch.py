@@ -7,53 +7,18 @@ triangular lattice of such springs has 2D Young's modulus ``2k/sqrt(3) = Y`` and
 """
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
-from numba import prange
 
+from ._bonds import bond_kernel, stretch_bond  # noqa: F401  (stretch_bond: the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
-from ._kernels import SQRT3, chunk_bounds, pair_of, scatter_pair
-from .base import LammpsPart, Term, replaceable, virial_args
-from .liquid_springs import liquid_bond
+from ._kernels import SQRT3
+from .base import Decision, LammpsPart, Term, replaceable, virial_args
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
 #: and a preconditioner built on the unstressed start would leave the out-of-plane direction
 #: far too light)
 TRANSVERSE_FLOOR = 1.0 / SQRT3
-
-
-@nb.njit(inline="always", cache=True)
-def stretch_bond(r2, inv_r, k, r0):
-    """One bond ``k/2 (r - r0)^2`` from ``r^2`` and ``1/r``: (``c``, energy) with the force on
-    the bond's first end ``c d`` (``d`` = second end minus first, ``c = k (r - r0) / r``).
-    Shared by :func:`bond_kernel` and the fused stencil."""
-    dr = r2 * inv_r - r0
-    return k - k * r0 * inv_r, 0.5 * k * dr * dr
-
-
-@nb.njit(parallel=True, cache=True, fastmath=False)
-def bond_kernel(pos, box, bonds, k, r0, zero_rest, fbuf, ebuf, vbuf, want_virial):
-    """Harmonic bonds ``k/2 (r - r0)^2`` (:func:`stretch_bond`) or, with ``zero_rest``, the
-    liquid's zero-rest-length springs ``k/2 r^2``
-    (:func:`~mdfilm.forces.liquid_springs.liquid_bond`: no square root); energy per chunk
-    into ``ebuf``, forces into ``fbuf``. The scatter kernel of both bond terms."""
-    nchunk = fbuf.shape[0]
-    nbond = bonds.shape[0]
-    Lx, Ly = box[0], box[1]
-    iLx, iLy = 1.0 / Lx, 1.0 / Ly
-    for c in prange(nchunk):
-        lo, hi = chunk_bounds(c, nchunk, nbond)
-        e = 0.0
-        for b in range(lo, hi):
-            i, j, dx, dy, dz, r2 = pair_of(pos, bonds, b, Lx, Ly, iLx, iLy)
-            if zero_rest:
-                s, en = liquid_bond(r2, k)
-            else:
-                s, en = stretch_bond(r2, 1.0 / np.sqrt(r2), k, r0)
-            e += en
-            scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
-        ebuf[c] = e
 
 
 class Stretch(Term):
@@ -65,28 +30,41 @@ class Stretch(Term):
         Sheet bonds.
     youngs_2d : float
         Stretching modulus ``Y = E t`` in units of ``gamma`` (i.e. ``Y / gamma``).
-    rest_length : float
-        ``r0`` in units of ``a`` (1 for the lattice spacing).
+    rest_length : float or (nb,) float64
+        ``r0`` in units of ``a``: 1 (the lattice spacing), or each bond's reference length
+        (:attr:`mdfilm.mesh.Mesh.rest_length`). The Seung–Nelson constant ``k`` is the
+        equilateral lattice's: the bond network is isotropic only on equilateral triangles,
+        so a scene runs this term only on a uniform sheet (:meth:`decide`).
     """
 
     name = "stretch"
     internal = True
 
-    def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length: float = 1.0):
+    def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length=1.0):
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
         self.youngs_2d = float(youngs_2d)
         self.k = self.spring_constant(self.youngs_2d)
-        self.rest_length = float(rest_length)
+        r0 = np.broadcast_to(np.asarray(rest_length, float), (len(self.bonds),))
+        #: (nb,) rest lengths; ``rest_length`` the common one when all are equal
+        self.rest_lengths = np.array(r0, dtype=np.float64)
+        self.uniform = bool(len(r0) == 0 or np.all(r0 == r0[0]))
+        self.rest_length = float(r0[0]) if len(r0) else 1.0
+        self._ones = np.ones(len(self.bonds))
 
     @classmethod
     def decide(cls, scene):
+        if scene.has_sheet and scene.config.film.model == "lattice" and not _sheet_uniform(
+                scene.mesh):
+            # config validation refuses this scene before it gets here (one line, exit 2)
+            return Decision(False, "a Seung-Nelson bond sheet needs equilateral triangles")
         return replaceable(scene.has_sheet, "film.model", scene.config.film.model, "lattice",
                            "the sheet bonds", "the film's in-plane elasticity",
                            "no sheet particle")
 
     @classmethod
     def build(cls, scene):
-        return cls(scene.lattice.sheet_bonds, scene.youngs_2d)
+        mesh = scene.mesh
+        return cls(mesh.sheet_bonds, scene.youngs_2d, mesh.rest_length[mesh.bond_is_sheet])
 
     @staticmethod
     def spring_constant(youngs_2d: float) -> float:
@@ -116,20 +94,34 @@ class Stretch(Term):
         if len(self.bonds) == 0:
             return 0.0
         v, want = virial_args(vbuf)
-        bond_kernel(pos, box, self.bonds, self.k, self.rest_length, False, fbuf, ebuf, v,
-                    want)
+        bond_kernel(pos, box, self.bonds, self.k, self._ones, self.rest_lengths, False, fbuf,
+                    ebuf, v, want)
         return float(ebuf.sum())
 
     def omega2_bound(self):
         return self.bound(self.k) if len(self.bonds) else 0.0
 
     def hessian_blocks(self, pos, box, H):
-        bond_hessian_blocks(H, pos, box, self.bonds, self.k, self.rest_length, TRANSVERSE_FLOOR)
+        bond_hessian_blocks(H, pos, box, self.bonds, self.k, self.rest_lengths,
+                            TRANSVERSE_FLOOR)
 
     def hessian_sparse(self, pos, box):
         # exact for tensile bonds; a compressed bond's transverse stiffness clipped at zero
-        return bond_hessian_sparse(pos, box, self.bonds, self.k, self.rest_length)
+        return bond_hessian_sparse(pos, box, self.bonds, self.k, self.rest_lengths)
 
     def params(self):
         return {"youngs_2d": self.youngs_2d, "k": self.k, "rest_length": self.rest_length,
                 "n_bonds": len(self.bonds)}
+
+
+def _sheet_uniform(mesh, tol: float = 1e-9) -> bool:
+    """Whether every sheet bond of ``mesh`` has the same rest length and every sheet triangle
+    is equilateral (within ``tol`` relative): where the Seung–Nelson constants hold."""
+    if getattr(mesh, "uniform", False):
+        return True
+    r0 = mesh.rest_length[mesh.bond_is_sheet]
+    if len(r0) == 0:
+        return True
+    cot = mesh.triangle_cot[mesh.triangle_is_sheet]
+    return bool(np.ptp(r0) <= tol * r0.max()
+                and (len(cot) == 0 or np.abs(cot - 1.0 / SQRT3).max() <= tol))

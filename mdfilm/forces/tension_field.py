@@ -125,13 +125,18 @@ def reference_geometry(positions, box, triangles):
     return np.ascontiguousarray(np.linalg.inv(D).reshape(-1, 4)), area0
 
 
-def reference_stiffness(youngs_2d: float) -> np.ndarray:
-    """The 6x6 in-plane stiffness matrix ``A0 B^T C B`` of the equilateral reference triangle
-    (linear, taut StVK with lambda = mu = 3Y/8) — for the omega bound."""
+def reference_stiffness(youngs_2d: float, dinv=None, area0=None) -> np.ndarray:
+    """The 6x6 in-plane stiffness matrix ``A0 B^T C B`` of a reference triangle (linear,
+    taut StVK with lambda = mu = 3Y/8) — for the omega bound: the equilateral one by
+    default, or the triangle of ``dinv`` (4,) (its row of :func:`reference_geometry`) and
+    ``area0``."""
     lam = mu = 3.0 * youngs_2d / 8.0
-    X = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3.0) / 2.0]])
-    A0 = np.sqrt(3.0) / 4.0
-    Dinv = np.linalg.inv(np.stack([X[1] - X[0], X[2] - X[0]], axis=1))
+    if dinv is None:
+        X = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, np.sqrt(3.0) / 2.0]])
+        A0 = np.sqrt(3.0) / 4.0
+        Dinv = np.linalg.inv(np.stack([X[1] - X[0], X[2] - X[0]], axis=1))
+    else:
+        A0, Dinv = float(area0), np.asarray(dinv, float).reshape(2, 2)
     # shape-function gradients: grad N_1,2 = rows of D^-T, grad N_0 = -(sum)
     gN = np.vstack([-(Dinv[0] + Dinv[1]), Dinv[0], Dinv[1]])  # (3, 2)
     Bm = np.zeros((3, 6))
@@ -270,9 +275,13 @@ class TensionField(TriangleTerm):
 
     @classmethod
     def from_lattice(cls, lattice, youngs_2d: float):
+        """The term on a mesh's sheet triangles (any :class:`~mdfilm.mesh.Mesh`: the
+        reference shapes are each triangle's own)."""
         tris = np.asarray(lattice.sheet_triangles, np.int64)
         dinv, area0 = reference_geometry(lattice.positions, lattice.box, tris)
-        return cls(tris, dinv, area0, youngs_2d)
+        term = cls(tris, dinv, area0, youngs_2d)
+        term.uniform = bool(getattr(lattice, "uniform", False))
+        return term
 
     @classmethod
     def decide(cls, scene):
@@ -332,7 +341,15 @@ class TensionField(TriangleTerm):
         to ~5 % (the sheet's strains are ~gamma/Y << 1)."""
         if len(self.triangles) == 0:
             return 0.0
-        return self.bound(self.youngs_2d)
+        if getattr(self, "uniform", True):
+            return self.bound(self.youngs_2d)
+        # any other mesh: each triangle's own reference stiffness (its largest absolute row
+        # sum), summed over the triangles at each vertex: 6 x the element's on the lattice
+        per = np.array([np.abs(reference_stiffness(self.youngs_2d, self.dinv[t],
+                                                   self.area0[t])).sum(axis=1).max()
+                        for t in range(len(self.triangles))])
+        rows = np.bincount(self.triangles.ravel(), weights=np.repeat(per, 3))
+        return 1.2 * float(rows.max())
 
     def params(self):
         return {"youngs_2d": self.youngs_2d, "lambda": self.lam, "mu": self.mu,

@@ -132,9 +132,13 @@ class TiltedGravity(Term):
     name = "tilted_gravity"
     internal = False
 
-    def __init__(self, triangles: np.ndarray, weight_density: float):
+    def __init__(self, triangles: np.ndarray, weight_density: float,
+                 area_scale: float = 1.0):
         self.triangles = np.ascontiguousarray(triangles, dtype=np.int64)
         self.weight_density = float(weight_density)
+        #: largest lumped vertex area over the lattice's sqrt(3)/2 (1 on the lattice): the
+        #: omega bound's scale on any other mesh
+        self.area_scale = float(area_scale)
 
     @classmethod
     def decide(cls, scene):
@@ -142,10 +146,11 @@ class TiltedGravity(Term):
 
     @classmethod
     def build(cls, scene):
-        lat = scene.lattice
-        tris = (lat.triangles if scene.config.physics.gravity_on == "interface"
-                else lat.sheet_triangles)
-        return cls(tris, scene.weight_density)
+        mesh = scene.mesh
+        tris = (mesh.triangles if scene.config.physics.gravity_on == "interface"
+                else mesh.sheet_triangles)
+        scale = 1.0 if mesh.uniform else float(mesh.vertex_area.max()) / (SQRT3 / 2.0)
+        return cls(tris, scene.weight_density, scale)
 
     @staticmethod
     def bound(weight_density: float) -> float:
@@ -185,7 +190,7 @@ class TiltedGravity(Term):
         return float(_volume(pos, box, self.triangles))
 
     def omega2_bound(self):
-        return float(self.bound(self.weight_density))
+        return float(self.bound(self.weight_density)) * self.area_scale
 
     def hessian_blocks(self, pos, box, H):
         # zz blocks rho g |A| / 9 per triangle and vertex

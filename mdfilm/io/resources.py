@@ -85,14 +85,20 @@ def run_memory_estimate(n_particles: int, n_records: int) -> float:
     return PEAK_BYTES_PER_PARTICLE * float(n_particles) + BYTES_PER_RECORD * float(n_records)
 
 
-def budget_problem(n_particles: int, n_records: int, shape: tuple[int, int],
+def budget_problem(n_particles: int, n_records: int, shape: tuple[int, int] | None,
                    limit: MemoryLimit | None = None) -> str | None:
-    """One line naming the config key to change when the run does not fit, else ``None``."""
+    """One line naming the config key to change when the run does not fit, else ``None``
+    (``shape``: the lattice's (nx, ny), or None for a graded mesh)."""
     limit = memory_limit() if limit is None else limit
     need = run_memory_estimate(n_particles, n_records)
     if need <= limit.bytes:
         return None
     part = PEAK_BYTES_PER_PARTICLE * float(n_particles)
+    if part >= BYTES_PER_RECORD * float(n_records) and shape is None:
+        return (f"domain.min_spacing / domain.spacing: this graded mesh of about "
+                f"{n_particles:,} nodes needs ~{_gb(need)} ({PEAK_BYTES_PER_PARTICLE} B per "
+                f"node), more than this process may use: {_gb(limit.bytes)} "
+                f"({limit.describe()}); coarsen domain.spacing or domain.min_spacing")
     if part >= BYTES_PER_RECORD * float(n_records):
         nx, ny = shape
         return (f"domain.spacing / domain.half_width: this lattice of nx x ny = {nx} x {ny} = "

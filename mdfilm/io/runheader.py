@@ -144,9 +144,15 @@ def _box(r) -> None:
     cfg, L, units, lat = r.cfg, r.log, r.scene.units, r.scene.lattice
     Lx, Ly = (float(x) * units.length for x in lat.box)
     req = 2.0 * cfg.domain.half_width
+    if lat.uniform:
+        grid = f"lattice {lat.nx} x {lat.ny}, spacing a = {fmt_m(units.length)}"
+    else:
+        grid = (f"graded mesh, {len(lat.triangles)} triangles, element size "
+                f"{fmt_m(float(lat.rest_length.min()) * units.length)} to "
+                f"{fmt_m(float(lat.rest_length.max()) * units.length)}, unit a = "
+                f"{fmt_m(units.length)}")
     L.line(f"  box: Lx x Ly = {fmt_m(Lx)} x {fmt_m(Ly)} (requested 2 half_width = "
-           f"{fmt_m(req)}; lattice {lat.nx} x {lat.ny}, spacing a = "
-           f"{fmt_m(units.length)}, periodic in x and y)")
+           f"{fmt_m(req)}; {grid}, periodic in x and y)")
     L.line(f"  particles: {lat.n} ({lat.n_sheet} sheet, {lat.n - lat.n_sheet} liquid); "
            f"film radius {fmt_m(cfg.film.radius)} = {cfg.film.radius / units.length:.3g} a")
     bpp, tot = memory_estimate(r.sim)
@@ -259,7 +265,8 @@ def _numerics_params(r) -> dict:
            "n_records_planned": len(sim.schedule), "n_load": sim.n_load,
            "trajectory_every": cfg.output.trajectory_every,
            "indenter_stiffness_gamma_per_a": scene.indenter_stiffness,
-           "n_particles": lat.n, "n_sheet": lat.n_sheet, "nx": lat.nx, "ny": lat.ny,
+           "n_particles": lat.n, "n_sheet": lat.n_sheet, "nx": getattr(lat, "nx", 0),
+           "ny": getattr(lat, "ny", 0), "mesh": lat.kind,
            "box_Lx_m": float(lat.box[0]) * units.length,
            "box_Ly_m": float(lat.box[1]) * units.length,
            "requested_width_m": 2.0 * cfg.domain.half_width,

@@ -436,7 +436,9 @@ def build_plan(terms, n: int, box, nchunk: int):
     nx, ny = shape
     names = {Stretch: "stretch", LiquidSprings: "liquid", Bending: "bending",
              GravityLinear: "gravity", Indenter: "indenter", TiltedGravity: "tilted"}
-    by = {names[type(t)]: t for t in terms if type(t) in names}
+    # a term on a non-uniform mesh (per-element constants) runs on its scatter kernel
+    by = {names[type(t)]: t for t in terms
+          if type(t) in names and getattr(t, "uniform", True)}
     if not by:
         return None, []
     nbr = neighbour_table(nx, ny)
