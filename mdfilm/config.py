@@ -984,7 +984,7 @@ def _check_lattice(cfg: Config) -> None:
                   f"at most l_c/2 = {_mm(lc / 2)} (l_c = sqrt(gamma/(rho g)) = {_mm(lc)})",
                   f"l_c/a = {lc / a:.3g} < 2: the capillary length must span at least 2 "
                   "lattice spacings (4 or more recommended)")
-    if R / a < 10.0:
+    if R / a < 10.0 and d.mesh != "graded":  # graded: checked on film_spacing
         raise err("domain.spacing", a,
                   f"at most film.radius/10 = {_mm(R / 10)}",
                   f"the film must span at least 10 lattice spacings across its radius "
@@ -1022,6 +1022,11 @@ def _check_graded(cfg: Config) -> None:
         raise err("domain.film_spacing", d.film_spacing,
                   f"between domain.min_spacing = {_mm(h['min_spacing'])} and domain.spacing = "
                   f"{_mm(d.spacing)}")
+    if cfg.film.radius / h["film_spacing"] < 10.0:
+        raise err("domain.film_spacing", d.film_spacing,
+                  f"at most film.radius/10 = {_mm(cfg.film.radius / 10)}",
+                  "the film must span at least 10 elements across its radius (auto: "
+                  f"domain.spacing/2 = {_mm(h['film_spacing'])})")
     if cfg.film.model == "lattice":
         raise err("film.model", "lattice",
                   '"tension_field" on domain.mesh = "graded"',

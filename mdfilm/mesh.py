@@ -317,32 +317,30 @@ def graded_sizes(cfg) -> dict:
             "edge_band": band, "grading": float(d.grading)}
 
 
-def size_field(r, R, h, core_cells: float = 3.0):
-    """Target element size (same units as ``r``, ``R`` and the sizes ``h`` of
-    :func:`graded_sizes`) at distance ``r`` from the probe axis: ``min_spacing`` in a core of
-    a few cells, growing by ``grading`` per ring (so linearly in r, slope ``grading - 1``),
-    capped at ``film_spacing`` inside the film, constant through the edge band, then growing
-    again to ``spacing`` in the bath."""
-    r = np.asarray(r, float)
-    g = h["grading"] - 1.0
-    core = core_cells * h["min_spacing"]
-    grow = h["min_spacing"] + g * np.maximum(r - core, 0.0)
-    r_in = R - h["edge_band"]
-    edge = min(h["film_spacing"], h["min_spacing"] + g * max(r_in - core, 0.0))
-    inside = np.minimum(grow, h["film_spacing"])
-    out = np.where(r < r_in, inside, edge)
-    r_out = R + 2.0 * edge
-    bath = np.minimum(edge + g * np.maximum(r - r_out, 0.0), h["spacing"])
-    return np.where(r > r_out, bath, out)
+def _size_field(cfg, unit: float = 1.0):
+    """(h(r), R, sizes) of a config's graded mesh in units of ``unit`` (m):
+    :func:`mdfilm.meshing.graded_size_field` with the band of :func:`graded_sizes` on the
+    inside of the edge and two edge elements outside it."""
+    from .meshing import graded_size_field
+
+    h = {k: (v / unit if k != "grading" else v) for k, v in graded_sizes(cfg).items()}
+    R = cfg.film.radius / unit
+    probe = graded_size_field(R, h["min_spacing"], h["spacing"], growth=h["grading"],
+                              film_spacing=h["film_spacing"])
+    edge = float(probe(np.array([R - h["edge_band"]]))[0])
+    band = (R - h["edge_band"], R + 2.0 * edge)
+    field = graded_size_field(R, h["min_spacing"], h["spacing"], growth=h["grading"],
+                              film_spacing=h["film_spacing"], edge_band=band, edge_spacing=edge)
+    return field, R, h, band, edge
 
 
 def graded_node_estimate(cfg) -> int:
     """Nodes of a config's graded mesh, from its size field without building it:
     ``int dA / (sqrt(3)/2 h^2)`` over the box (equilateral elements of the local size)."""
-    h = graded_sizes(cfg)
-    R, W = cfg.film.radius, cfg.domain.half_width
+    field, R, h, _, _ = _size_field(cfg)
+    W = cfg.domain.half_width
     r = np.linspace(0.0, W, 4001)
-    dens = 2.0 / (SQRT3 * size_field(r, R, h) ** 2)
+    dens = 2.0 / (SQRT3 * np.asarray(field(r), float) ** 2)
     trap = getattr(np, "trapezoid", None) or np.trapz  # numpy < 2 has only trapz
     inner = float(trap(2.0 * np.pi * r * dens, r))
     corners = (4.0 - np.pi) * W * W * 2.0 / (SQRT3 * h["spacing"] ** 2)
@@ -360,13 +358,10 @@ def mesh_for_config(cfg):
     from .meshing import graded_periodic_mesh
 
     a = d.spacing
-    h = {k: (v / a if k != "grading" else v) for k, v in graded_sizes(cfg).items()}
-    R = cfg.film.radius / a
-    edge = float(size_field(R - h["edge_band"], R, h))
+    _, R, h, band, edge = _size_field(cfg, a)
     xy, tris, box = graded_periodic_mesh(
         d.half_width / a, R, h["min_spacing"], h["spacing"], growth=h["grading"],
-        edge_band=(R - h["edge_band"], R + 2.0 * edge), edge_spacing=edge,
-        film_spacing=h["film_spacing"])
+        edge_band=band, edge_spacing=edge, film_spacing=h["film_spacing"])
     r2 = xy[:, 0] ** 2 + xy[:, 1] ** 2
     is_sheet = r2 <= (R * (1.0 + 1e-9)) ** 2
     return Mesh.from_triangles(xy, box, tris, is_sheet, film_radius=R, kind="graded")
