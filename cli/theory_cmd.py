@@ -1,4 +1,4 @@
-"""``mdfilm theory CONFIG [--json]``: the theory's predictions for a config, in SI.
+"""``mdfilm theory CONFIG [--json] [--probe]``: the theory's predictions for a config, in SI.
 
 Prints the characteristic scales, the four regime laws and the transitions (main text
 eqs. 1-11 of Ripp et al. 2020) as a table, or with ``--json`` one JSON object:
@@ -8,6 +8,15 @@ eqs. 1-11 of Ripp et al. 2020) as a table, or with ``--json`` one JSON object:
 equal-length arrays ``depth, force, volume, u_gravity, u_surface, edge_radius`` over the
 config's depth schedule) plus ``coeff_I_cutoff``, ``units`` and ``depths_note``. A number the
 theory cannot give for this film (e.g. ``delta_2star`` when R < l_c) is ``null``.
+
+With ``--probe`` the geometric model is also solved with the sheet wrapping a sphere of the
+indenter's radius (:func:`mdfilm.theory.geometric_model` with ``probe_radius``): the table gets
+a section "geometric model, finite probe" (F_geo, F_geo_probe, their ratio, the contact
+radius and angle at up to 8 depths) and the JSON ``probe_radius`` (m) and
+``geometric_model_probe``: equal-length arrays ``depth, force, force_point, ratio,
+contact_radius, contact_angle`` (``null`` where the finite-probe model has no solution, i.e.
+past the closing of the sheet's neck above the sphere). Without ``--probe`` the output is
+unchanged.
 
 Exit status 2 with ``mdfilm: error: <one line>`` for a bad config.
 """
@@ -46,8 +55,15 @@ def depth_schedule(cfg) -> np.ndarray:
     return np.asarray(Scene.depth_schedule(stand_in), float) * u.length
 
 
-def theory_record(cfg) -> dict:
-    """The JSON record for a config (SI)."""
+PROBE_UNITS = {
+    "probe_radius": "m",
+    "geometric_model_probe": {"depth": "m", "force": "N", "force_point": "N", "ratio": "1",
+                              "contact_radius": "m", "contact_angle": "rad"},
+}
+
+
+def theory_record(cfg, probe: bool = False) -> dict:
+    """The JSON record for a config (SI); with ``probe`` the finite-probe geometric model too."""
     from mdfilm import theory
 
     s = cfg.scales
@@ -57,6 +73,9 @@ def theory_record(cfg) -> dict:
     rec = theory.to_json_dict(s, kept)
     rec["coeff_I_cutoff"] = float(theory.coeff_I_cutoff(s, cfg.domain.spacing))
     rec["units"] = UNITS
+    if probe:
+        rec.update(probe_record(cfg, kept, rec["geometric_model"]["force"]))
+        rec["units"] = dict(UNITS, **PROBE_UNITS)
     note = (f"geometric model at the config's {len(depths)} scheduled depths "
             f"({cfg.protocol.spacing_rule} spacing from {depths[0]:.4g} m to {depths[-1]:.4g} m)")
     if len(kept) < len(depths):
@@ -66,6 +85,27 @@ def theory_record(cfg) -> dict:
     from mdfilm.analysis.regimes import _clean
 
     return _clean(rec)  # NaN (e.g. delta_** when R < l_c) -> null: strict JSON
+
+
+def probe_record(cfg, depths: np.ndarray, force_point) -> dict:
+    """``probe_radius`` and ``geometric_model_probe`` (see the module docstring) for a config,
+    at ``depths`` (m) where the point probe gave ``force_point`` (N)."""
+    from mdfilm import theory
+
+    s, rp = cfg.scales, float(cfg.indenter.radius)
+    if rp > theory.PROBE_RADIUS_MAX * s.curvature_length:
+        raise ValueError(f"--probe: indenter radius {rp:.4g} m is above the finite-probe "
+                         f"model's range {theory.PROBE_RADIUS_MAX:g} l_curv = "
+                         f"{theory.PROBE_RADIUS_MAX * s.curvature_length:.4g} m")
+    gm = theory.geometric_model(depths, s, probe_radius=rp, nan_on_failure=True)
+    fp = np.asarray(force_point, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(fp > 0, gm.force / np.where(fp > 0, fp, 1.0), np.nan)
+    return {"probe_radius": rp, "geometric_model_probe": {
+        "depth": [float(v) for v in depths], "force": [float(v) for v in gm.force],
+        "force_point": [float(v) for v in fp], "ratio": [float(v) for v in ratio],
+        "contact_radius": [float(v) for v in gm.contact_radius],
+        "contact_angle": [float(v) for v in gm.alpha]}}
 
 
 def _fmt(x, unit="") -> str:
@@ -112,6 +152,8 @@ def theory_table(cfg, rec: dict) -> str:
     if len(depths):
         _depth_range_rows(t, cfg.scales, depths, rec["depths_note"])
         _geometric_rows(t, rec["geometric_model"])
+        if rec.get("geometric_model_probe"):
+            _probe_rows(t, cfg.scales, rec["probe_radius"], rec["geometric_model_probe"])
     head = f"mdfilm theory: {cfg.source or 'config'} (Ripp et al. 2020; SI units)"
     return "\n".join([head] + t.lines() + [f"warning: {w}" for w in cfg.warnings])
 
@@ -193,11 +235,36 @@ def _geometric_rows(t: _Table, gm: dict) -> None:
               f"{gm['volume'][k]:<14.4g} {gm['u_gravity'][k]:<15.4g} {gm['u_surface'][k]:.4g}")
 
 
+def _probe_rows(t: _Table, s, rp: float, gp: dict) -> None:
+    """The finite-probe geometric model beside the point probe, at the same (at most 8)
+    depths as the point-probe rows."""
+    d = np.asarray(gp["depth"], float)
+    t.section("geometric model, finite probe (SI)")
+    t.row("probe radius", _fmt(rp, "m"), f"{rp / s.curvature_length:.3g} l_curv; the sheet "
+          "wraps a sphere of this radius")
+    t.row("depth (m)", "F_geo (N)",
+          "F_geo_probe (N)  ratio     contact radius (m)  contact angle (deg)")
+    pick = np.unique(np.linspace(0, len(d) - 1, min(8, len(d))).round().astype(int))
+
+    def num(v, f):
+        return "n/a" if v is None or not math.isfinite(v) else format(v, f)
+
+    for k in pick:
+        ang = gp["contact_angle"][k]
+        ang = None if ang is None else math.degrees(ang)
+        t.row(f"{d[k]:.4g}", f"{gp['force_point'][k]:.4g}",
+              f"{num(gp['force'][k], '.4g'):<16} {num(gp['ratio'][k], '.4f'):<9} "
+              f"{num(gp['contact_radius'][k], '.4g'):<19} {num(ang, '.1f')}")
+
+
 @click.command("theory")
 @click.argument("config", metavar="CONFIG")
 @click.option("--json", "as_json", is_flag=True,
               help="Print one JSON object (SI) instead of the table.")
-def theory(config, as_json):
+@click.option("--probe", is_flag=True,
+              help="Also solve the geometric model with the sheet wrapping a sphere of the "
+                   "indenter's radius, beside the point probe (F_geo_probe and the ratio).")
+def theory(config, as_json, probe):
     """Print the theory's predictions for CONFIG (scales, regimes I-IV, transitions,
     geometric model over the config's depths), in SI units."""
     from mdfilm.config import ConfigError, load_config
@@ -207,7 +274,7 @@ def theory(config, as_json):
     except ConfigError as e:
         _fail(str(e))
     try:
-        rec = theory_record(cfg)
+        rec = theory_record(cfg, probe=probe)
     except (ValueError, RuntimeError) as e:
         _fail(f"theory: {e}", 1)
     if as_json:

@@ -70,8 +70,12 @@ __all__ = [
     "universal_shape",
     "GeometricProfile",
     "solve_profile",
+    "PROBE_RADIUS_MAX",
+    "SphereProfile",
+    "solve_profile_sphere",
     "GeometricModel",
     "geometric_model",
+    "F_geo_finite_probe",
     "plateau_exact_area",
     "to_json_dict",
 ]
@@ -639,10 +643,10 @@ def _inner(theta, d, x0, atol, record=False):
     return _integrate(_rhs_inner, y0, math.log(x0), math.log(_X_MATCH), atol, record)
 
 
-def _outer(lnA, atol, record=False):
+def _outer(lnA, atol, record=False, x_match=_X_MATCH):
     A = math.exp(lnA)
     y0 = [-A * _AI_XMAX, -A * _AIP_XMAX, -A * _AI_XMAX, -A * _AIP_XMAX, 0.0, 0.0, 0.0]
-    return _integrate(_rhs_outer, y0, _X_MAX, _X_MATCH, atol, record)
+    return _integrate(_rhs_outer, y0, _X_MAX, x_match, atol, record)
 
 
 def _guess(d):
@@ -898,15 +902,23 @@ def _integrals_with_tail(yi, yo, A: float):
 def _step_points(pin, pout, d: float, A: float):
     """The profile (r, zeta) at the solver's step points of both sides (inner in u = ln r,
     outer from x_max in) and 20 points of the Airy tail out to 2 x_max."""
-    xm = _X_MAX
     r_in = [math.exp(t) for t, _, _ in pin]
     z_in = [f for _, f, _ in pin]
+    r_far, z_far = _outer_points(pout, A)
+    r = np.concatenate([[0.0], r_in, r_far])
+    z = np.concatenate([[-d], z_in, z_far])
+    return r, z
+
+
+def _outer_points(pout, A: float):
+    """(r, zeta) of the outer side's step points from the matching point out (the matching
+    point itself left out) and 20 points of the Airy tail from x_max out to 2 x_max."""
+    xm = _X_MAX
     r_out = [t for t, _, _ in reversed(pout)]
     z_out = [z for _, z, _ in reversed(pout)]
     r_tail = np.linspace(xm, 2.0 * xm, 21)[1:]
-    r = np.concatenate([[0.0], r_in, r_out[1:], r_tail])
-    z = np.concatenate([[-d], z_in, z_out[1:], -A * airy(r_tail)[0]])
-    return r, z
+    return (np.concatenate([r_out[1:], r_tail]),
+            np.concatenate([z_out[1:], -A * airy(r_tail)[0]]))
 
 
 def _profile_at(r, d, theta, lnA, x0):
@@ -958,6 +970,362 @@ def _build_guess_table(n=81, d_min=1e-2, d_max=DELTA_MAX):
 
 
 # ---------------------------------------------------------------------------------------------
+# Geometric model: a spherical probe of finite radius
+# ---------------------------------------------------------------------------------------------
+#
+# Same functional and units as above (lengths l_curv, forces gamma R, energies gamma R l_curv),
+# with the probe a sphere of radius rho whose lowest point is at depth delta.  The sheet lies on
+# the sphere from its lowest point up to the polar angle beta (measured at the sphere's centre
+# from the downward vertical, which is also the sheet's angle to the horizontal there):
+#     x = rho sin(psi), zeta = -delta + rho (1 - cos psi),  0 <= psi <= beta,
+# so the contact radius is c = rho sin(beta) and for beta < pi/2 the cap is the graph
+# zeta = -delta + rho - sqrt(rho^2 - x^2) of the brief.  Beyond the contact line the sheet is
+# free and obeys the Euler-Lagrange equation.  Minimising over the contact point as well makes
+# the free sheet leave the sphere tangentially (slope continuity: the natural boundary condition
+# of the free boundary), which is built in here by starting the free sheet at the contact point
+# with the sphere's own angle beta.  The unknowns are then (beta, ln A), found by the same
+# matched shooting and the same Newton as the point probe; the contact circle is not a separate
+# unknown.
+#
+# The sheet may wrap past the sphere's equator (beta > pi/2; at delta ~ 2.5 l_curv already for
+# rho ~ 0.17 l_curv).  It then overhangs, x is not monotone along it, and zeta(x) is no graph;
+# the functional is still the paper's, read as line integrals along the sheet with the signed dx
+# (Green's theorem: pi int x zeta^2 dx is then still the weight energy of the air cavity the
+# sheet encloses, and int (ds - dx) still the edge's retraction R - W).  So the steep part of the
+# free sheet, from the contact angle beta down to phi = pi/4, is integrated with the tangent
+# angle phi as the independent variable (phi falls monotonically along the free sheet, since
+# d phi / ds = x zeta < 0): dx/dphi = cos(phi) / (x zeta), dzeta/dphi = sin(phi) / (x zeta).
+# From phi = pi/4 on (or from the contact point if beta <= pi/4) the point probe's inner side
+# takes over (u = ln x, the same right-hand side), then the same outer side and Airy tail.
+#
+# Force.  With the contact region moving rigidly with the probe and the free part stationary,
+# the first variation of U at fixed rho gives (the boundary terms at the contact line cancel
+# by tangency)
+#     F = dU/d(delta) = 2 pi sin(beta) + 2 pi int_cap x (-zeta) dx,
+# the pull of the free sheet at the contact line plus the weight of the liquid displaced under
+# the cap.  Integrating the free Euler-Lagrange equation once, 2 pi sin(beta) is the liquid
+# displaced under the free sheet, so F = rho g V (Archimedes) holds here too.  Both identities
+# are checked by the tests (dU/d(delta) by finite differences of the energy).
+
+#: Largest rho / l_curv the finite-probe solver accepts: the contact circle (radius <= rho)
+#: has to stay inside the matching radius x = 1 of the shooting.
+PROBE_RADIUS_MAX = 1.0
+
+_PHI_SWITCH = math.pi / 4  # the steep (overhang-capable) inner part ends at this sheet angle
+
+
+def _rhs_wrap(phi, y):
+    x, z, xb, zb = y[0], y[1], y[2], y[3]
+    c, s = math.cos(phi), math.sin(phi)
+    k = 1.0 / (x * z)  # ds/dphi (negative: phi falls along the sheet)
+    w = xb / x + zb / z
+    # [x, zeta, dx/dbeta, dzeta/dbeta, then per dphi: x zeta^2 dx, ds - dx, x (-zeta) dx]
+    return [c * k, s * k, -c * k * w, -s * k * w, z * c, (1.0 - c) * k, -c]
+
+
+def _sphere_cap(beta: float, d: float, rho: float):
+    """Exact integrals over the wrapped cap 0 <= psi <= beta, with signed dx:
+    (int x zeta^2 dx, int (ds - dx), int x (-zeta) dx)."""
+    sb = math.sin(beta)
+    v = 2.0 * math.sin(0.5 * beta) ** 2  # 1 - cos(beta) without cancellation
+    c2 = (rho * sb) ** 2
+    # With w = rho (1 - cos psi) = zeta + delta and t = 1 - cos psi: x dx = rho^2 (1 - t) dt,
+    # int x w dx = rho^3 v^2 (1/2 - v/3), int x w^2 dx = rho^4 v^3 (1/3 - v/4).
+    k1 = rho**3 * v * v * (0.5 - v / 3.0)
+    k2 = rho**4 * v**3 * (1.0 / 3.0 - 0.25 * v)
+    return (d * d * c2 / 2.0 - 2.0 * d * k1 + k2, rho * (beta - sb), d * c2 / 2.0 - k1)
+
+
+def _sphere_inner(beta, d, rho, atol, record=False, x_match=_X_MATCH):
+    """The free sheet from the contact point to ``x_match``: the steep part in phi (if beta > pi/4),
+    then the point probe's inner side in u = ln x.  Returns the end state (as ``_inner``, the
+    unknown now beta) and the step points of the two parts."""
+    if not (0.0 < beta < math.pi):
+        raise FloatingPointError("contact angle outside (0, pi)")
+    sb, cb = math.sin(beta), math.cos(beta)
+    c = rho * sb
+    zc = -d + rho * 2.0 * math.sin(0.5 * beta) ** 2
+    if zc >= 0.0:
+        raise FloatingPointError("contact line above the bath")
+    q = [0.0, 0.0, 0.0]
+    pts_wrap = []
+    if beta > _PHI_SWITCH:
+        # The start moves with beta: d(state)/dbeta = d(start)/dbeta - rhs * d(phi_start)/dbeta.
+        k = 1.0 / (c * zc)
+        y0 = [c, zc, rho * cb - cb * k, rho * sb - sb * k, 0.0, 0.0, 0.0]
+        yw, pts_wrap = _integrate(_rhs_wrap, y0, beta, _PHI_SWITCH, atol, record)
+        x1, z1, dx1, dz1 = yw[0], yw[1], yw[2], yw[3]
+        t = math.tan(_PHI_SWITCH)
+        g1, dg1 = x1 * t, dx1 * t
+        q = [yw[4], yw[5], yw[6]]
+    else:
+        x1, z1, dx1, dz1 = c, zc, rho * cb, rho * sb
+        g1, dg1 = c * sb / cb, rho * sb * (1.0 + 1.0 / (cb * cb))
+    if not (0.0 < x1 < x_match):
+        raise FloatingPointError("the free sheet leaves the inner range")
+    du = dx1 / x1
+    h = math.hypot(x1, g1)
+    y0 = [z1, g1, dz1 - g1 * du, dg1 - (g1 + z1 * h**3) * du] + q
+    yi, pin = _integrate(_rhs_inner, y0, math.log(x1), math.log(x_match), atol, record)
+    return yi, (pts_wrap, pin)
+
+
+class _SphereShot(_MatchedShot):
+    """Shots of the finite-probe model at depth ``d`` and probe radius ``rho`` (units l_curv);
+    the first unknown is the contact angle beta instead of ln tan(alpha)."""
+
+    def __init__(self, d: float, rho: float, record: bool):
+        super().__init__(d, record)
+        self.rho = rho
+        self.x_match = _sphere_match(rho)
+
+    def start(self, theta: float) -> None:  # no start point to set: the contact point is it
+        pass
+
+    def __call__(self, beta: float, la: float):
+        self.count += 1
+        yi, pi_ = _sphere_inner(beta, self.d, self.rho, self.atol, self.record, self.x_match)
+        yo, po_ = _outer(la, self.atol, self.record, self.x_match)
+        xm = self.x_match  # the inner side carries g = x zeta', the outer zeta'
+        res = np.array([yi[0] - yo[0], yi[1] / xm - yo[1]]) / self.scale
+        jac = np.array([[yi[2], -yo[2]], [yi[3] / xm, -yo[3]]]) / self.scale
+        return res, jac, yi, yo, pi_, po_
+
+
+def _sphere_match(rho: float) -> float:
+    """Matching radius: the point probe's x = 1, pushed out to 2 rho for a large probe so the
+    steep part of the free sheet stays inside it (the outer side is stable inward to any
+    radius, the inner side outward)."""
+    return max(_X_MATCH, 2.0 * rho)
+
+
+def _sphere_guess(d: float):
+    """(beta, ln A) of the point probe at the same depth, from the table."""
+    theta, lnA = _guess(d)
+    return math.atan(math.exp(min(theta, 700.0))), lnA
+
+
+@dataclass(frozen=True)
+class SphereProfile:
+    """Solution of the geometric model with a spherical probe, in dimensionless units.
+
+    Units as :class:`GeometricProfile`: lengths in l_curv, forces in gamma R, energies in
+    gamma R l_curv, volumes in l_curv^3; ``force`` = d(``energy``)/d(``delta``) at fixed
+    ``probe_radius``.
+
+    Attributes
+    ----------
+    delta : float
+        Depth of the sphere's lowest point, delta / l_curv.
+    probe_radius : float
+        rho / l_curv.
+    r, zeta : ndarray
+        The sheet in order along it, from the bottom of the sphere (r = 0, zeta = -delta): 33
+        points on the wrapped cap, the solver's step points on the free sheet, the Airy tail
+        out to r = 10.  Once the sheet wraps past the equator (``wrapped``) r is not monotone.
+    contact_angle : float
+        beta (rad): polar angle of the contact line on the sphere, from its lowest point, equal
+        to the sheet's angle to the horizontal there; in (0, pi), > pi/2 when wrapped.
+    contact_radius : float
+        c = rho sin(beta), the radius of the contact circle (<= rho).
+    contact_height : float
+        zeta at the contact line, -delta + rho (1 - cos beta).
+    force : float
+        2 pi sin(beta) + 2 pi int_cap x (-zeta) dx (units gamma R).
+    force_contact_line : float
+        2 pi sin(beta): the free sheet's vertical pull at the contact line.
+    volume : float
+        Lifted volume (cap and free sheet; = ``force`` by Archimedes).
+    u_gravity, u_surface, retraction : float
+        As in :class:`GeometricProfile`, over the whole sheet, the wrapped cap included.
+    amplitude : float
+        A in the far field zeta ~ -A Ai(r).
+    iterations : int
+        Newton shots used.
+    """
+
+    delta: float
+    probe_radius: float
+    r: np.ndarray
+    zeta: np.ndarray
+    contact_angle: float
+    contact_radius: float
+    contact_height: float
+    force: float
+    force_contact_line: float
+    volume: float
+    u_gravity: float
+    u_surface: float
+    retraction: float
+    amplitude: float
+    iterations: int
+
+    @property
+    def energy(self) -> float:
+        """u_gravity + u_surface (units gamma R l_curv)."""
+        return self.u_gravity + self.u_surface
+
+    @property
+    def wrapped(self) -> bool:
+        """True if the sheet wraps past the sphere's equator (beta > pi/2)."""
+        return self.contact_angle > 0.5 * math.pi
+
+
+def solve_profile_sphere(delta_over_lcurv, probe_radius_over_lcurv, *, guess=None,
+                         max_iter=40) -> SphereProfile:
+    """Solve the geometric model for a spherical probe of finite radius, in units of l_curv.
+
+    Minimises the point probe's functional (:func:`solve_profile`),
+    U[zeta] = pi int [x zeta^2 + 2 (sqrt(1 + zeta'^2) - 1)] dx over the whole sheet, with the
+    sheet lying on a sphere of radius rho whose lowest point is at depth delta,
+    zeta = -delta + rho - sqrt(rho^2 - x^2) for x < c, free beyond, and the contact radius c
+    free (fixed by the tangency of the free sheet to the sphere, the natural condition of the
+    minimisation over c).  The sheet may wrap past the sphere's equator; the profile is then
+    solved along the sheet (see the comment above ``PROBE_RADIUS_MAX`` in the source).
+
+    Parameters
+    ----------
+    delta_over_lcurv : float
+        delta / l_curv, > 0.
+    probe_radius_over_lcurv : float
+        rho / l_curv in [0, PROBE_RADIUS_MAX]; 0 solves the point probe
+        (:func:`solve_profile`) and returns it in this form (c = 0, beta = alpha).
+    guess : (float, float), optional
+        (contact angle beta, ln A) to start Newton from, e.g. a neighbouring solution's
+        ``(contact_angle, log(amplitude))``; default: the point probe's tabulated solution at
+        the same depth, then (if Newton fails from there) continuation in rho from it.
+    max_iter : int
+        Newton shots per solve before giving up.
+
+    Returns
+    -------
+    SphereProfile
+
+    Raises
+    ------
+    ValueError
+        An argument out of range.
+    RuntimeError
+        No solution found: Newton failed, or the sheet would have to reach the axis above the
+        sphere (it wraps the sphere ever further as delta grows; see the docs,
+        docs/THEORY_FINITE_PROBE.md, for the range covered).
+
+    Notes
+    -----
+    Accuracy as :func:`solve_profile` (DOP853 at rtol 1e-13, Newton step below 1e-11): the
+    force agrees with dU/d(delta) by finite differences to ~1e-9, and with the point probe's
+    at rho -> 0 to O(rho).  ~10-40 ms a solve.
+    """
+    d = float(delta_over_lcurv)
+    rho = float(probe_radius_over_lcurv)
+    if not (math.isfinite(d) and 0.0 < d <= DELTA_MAX):
+        raise ValueError(f"delta_over_lcurv must lie in (0, {DELTA_MAX}]; got {delta_over_lcurv!r}")
+    if not (math.isfinite(rho) and 0.0 <= rho <= PROBE_RADIUS_MAX):
+        raise ValueError(f"probe_radius_over_lcurv must lie in [0, {PROBE_RADIUS_MAX}]; "
+                         f"got {probe_radius_over_lcurv!r}")
+    if rho == 0.0:
+        return _point_as_sphere(solve_profile(d))
+    if guess is not None:
+        return _solve_sphere(d, rho, guess, max_iter)
+    try:
+        return _solve_sphere(d, rho, _sphere_guess(d), max_iter)
+    except RuntimeError:
+        pass
+    # Deep, with the sheet wrapped far past where the point probe's angle would put it:
+    # continuation in delta along the solution branch, from a depth where the point probe's
+    # angle is a good guess.
+    steps = np.arange(_BRANCH_START, d, _BRANCH_STEP)
+    return _sphere_branch(np.append(steps, d), rho, max_iter)[-1]
+
+
+#: Continuation in depth (units l_curv) for the finite-probe solver: start and step.
+_BRANCH_START, _BRANCH_STEP = 0.5, 0.25
+
+
+def _sphere_branch(ds, rho: float, max_iter: int = 40, prev=()) -> list:
+    """Solutions at the increasing depths ``ds`` (units l_curv), each started from the last
+    two (``prev`` and the ones solved so far) extrapolated linearly in delta, or from the last
+    one, or from the point probe, if that fails.  Raises RuntimeError at the first depth that
+    cannot be solved.  Returns the new solutions only."""
+    out = list(prev)
+    for d in ds:
+        tries = []
+        if len(out) >= 2 and out[-1].delta != out[-2].delta:
+            (p1, p2) = out[-2], out[-1]
+            w = (d - p2.delta) / (p2.delta - p1.delta)
+        if len(out) >= 2 and out[-1].delta != out[-2].delta and abs(w) <= 2.0:
+            tries.append((p2.contact_angle + w * (p2.contact_angle - p1.contact_angle),
+                          math.log(p2.amplitude) + w * math.log(p2.amplitude / p1.amplitude)))
+        if out:
+            tries.append((out[-1].contact_angle, math.log(out[-1].amplitude)))
+        tries.append(_sphere_guess(d))
+        err = None
+        for g in tries:
+            try:
+                out.append(_solve_sphere(float(d), rho, g, max_iter))
+                break
+            except RuntimeError as e:
+                err = e
+        else:
+            raise err
+    return out[len(prev):]
+
+
+def _solve_sphere(d: float, rho: float, guess, max_iter: int) -> SphereProfile:
+    shoot = _SphereShot(d, rho, record=True)
+    beta, lnA, shot = _first_sphere_shot(shoot, guess)
+    beta, lnA, shot = _newton(shoot, beta, lnA, shot, max_iter)
+    if not (0.0 < beta < math.pi):
+        raise RuntimeError(f"finite-probe model: contact angle {beta} outside (0, pi) at "
+                           f"delta/l_curv = {d}, rho/l_curv = {rho}")
+    _, _, yi, yo, (pwrap, pin), pout = shot
+    A = math.exp(lnA)
+    q_g, q_s, q_v = _integrals_with_tail(yi, yo, A)
+    cap_g, cap_s, cap_v = _sphere_cap(beta, d, rho)
+    sb = math.sin(beta)
+
+    psi = np.linspace(0.0, beta, 33)
+    r_far, z_far = _outer_points(pout, A)
+    r = np.concatenate([rho * np.sin(psi), [x for _, x, _ in pwrap[1:]],
+                        [math.exp(t) for t, _, _ in pin[1:]], r_far])
+    z = np.concatenate([-d + rho * 2.0 * np.sin(0.5 * psi) ** 2, [y for _, _, y in pwrap[1:]],
+                        [f for _, f, _ in pin[1:]], z_far])
+    return SphereProfile(
+        delta=d, probe_radius=rho, r=r, zeta=z, contact_angle=beta, contact_radius=rho * sb,
+        contact_height=float(z[32]), force=2.0 * math.pi * (sb + cap_v),
+        force_contact_line=2.0 * math.pi * sb, volume=2.0 * math.pi * (q_v + cap_v),
+        u_gravity=math.pi * (q_g + cap_g), u_surface=2.0 * math.pi * (q_s + cap_s),
+        retraction=q_s + cap_s, amplitude=A, iterations=shoot.count,
+    )
+
+
+def _first_sphere_shot(shoot: _SphereShot, guess):
+    """``(beta, ln A, shot)`` of the first shot that integrates, from ``guess`` pulled in
+    steps towards the point probe's angle at the same depth (a guess past the solution branch
+    can send the free sheet into the axis)."""
+    b0, l0 = float(guess[0]), float(guess[1])
+    b1, l1 = _sphere_guess(shoot.d)
+    for t in (0.0, 0.5, 0.75, 0.875, 0.9375, 1.0):
+        b, la = b0 + t * (b1 - b0), l0 + t * (l1 - l0)
+        try:
+            return b, la, shoot(b, la)
+        except (FloatingPointError, OverflowError, ZeroDivisionError):
+            pass
+    raise RuntimeError(f"finite-probe model: no first shot integrates at delta/l_curv = "
+                       f"{shoot.d}, rho/l_curv = {shoot.rho}")
+
+
+def _point_as_sphere(p: GeometricProfile) -> SphereProfile:
+    """The point probe's solution in the finite-probe form (rho = 0)."""
+    return SphereProfile(
+        delta=p.delta, probe_radius=0.0, r=p.r, zeta=p.zeta, contact_angle=p.alpha,
+        contact_radius=0.0, contact_height=-p.delta, force=p.force, force_contact_line=p.force,
+        volume=p.volume, u_gravity=p.u_gravity, u_surface=p.u_surface,
+        retraction=p.retraction, amplitude=p.amplitude, iterations=p.iterations,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
 # Geometric model: SI wrapper and the exact-area variant
 # ---------------------------------------------------------------------------------------------
 
@@ -971,7 +1339,9 @@ class GeometricModel:
     depth : ndarray
         delta (m).
     force : ndarray
-        F (N): 2 pi gamma R sin(alpha), or 2 pi gamma W sin(alpha) with ``exact_area``.
+        F (N): 2 pi gamma R sin(alpha), or 2 pi gamma W sin(alpha) with ``exact_area``; with a
+        probe of finite radius, 2 pi gamma R' sin(beta) plus the weight of the liquid displaced
+        under the wrapped cap (:class:`SphereProfile`).
     volume : ndarray
         Lifted volume 2 pi int r (-zeta) dr (m^3).  Vertical force balance makes it
         F / (rho g) exactly (Archimedes), so it plateaus at 2 pi R l_c^2 = 2 pi l_curv^3.
@@ -984,9 +1354,15 @@ class GeometricModel:
         paper's model nothing stops it going negative once delta ~ R: a sign that the model
         (which assumes the deformation is localised well inside the film) no longer applies.
     alpha : ndarray
-        Angle of the sheet at the probe (rad).
+        Angle of the sheet at the probe (rad); with a probe of finite radius, the contact angle
+        beta (the sheet's angle at the contact line, > pi/2 once it wraps past the equator).
     exact_area : bool
         Which surface energy was minimised.
+    probe_radius : float
+        Radius of the spherical probe (m); 0 for the paper's point probe.
+    contact_radius : ndarray or None
+        With a probe: the radius of the contact circle, probe_radius sin(beta) (m); None for
+        the point probe.
     """
 
     depth: np.ndarray
@@ -997,11 +1373,16 @@ class GeometricModel:
     edge_radius: np.ndarray
     alpha: np.ndarray
     exact_area: bool
+    probe_radius: float = 0.0
+    contact_radius: Optional[np.ndarray] = None
 
     def as_dict(self) -> dict:
-        """Plain-list dict (JSON-serialisable) of the per-depth arrays."""
-        return {k: [float(v) for v in getattr(self, k)]
-                for k in ("depth", "force", "volume", "u_gravity", "u_surface", "edge_radius")}
+        """Plain-list dict (JSON-serialisable) of the per-depth arrays (``contact_radius`` too
+        with a probe)."""
+        keys = ("depth", "force", "volume", "u_gravity", "u_surface", "edge_radius")
+        if self.contact_radius is not None:
+            keys += ("contact_radius",)
+        return {k: [float(v) for v in getattr(self, k)] for k in keys}
 
 
 def _lcurv_for(s: Scales, radius: float) -> float:
@@ -1011,7 +1392,8 @@ def _lcurv_for(s: Scales, radius: float) -> float:
 _PAST_CENTRE = "exact-area model: the film retracts past its centre at delta = {} m"
 
 
-def _solve_exact_area(delta: float, s: Scales, guess=None, tol=1e-13, max_iter=50):
+def _solve_exact_area(delta: float, s: Scales, guess=None, tol=1e-13, max_iter=50,
+                      probe_radius: float = 0.0):
     """Self-consistent edge radius W for the exact exposed area (returns W, profile, l_W).
 
     With U_surface = pi gamma (R^2 - W^2) and R - W = L[zeta] = int (sqrt(1 + zeta'^2) - 1) dr,
@@ -1022,12 +1404,20 @@ def _solve_exact_area(delta: float, s: Scales, guess=None, tol=1e-13, max_iter=5
     d(l_W L)/dW = (l_W / 3W)(L - d L'(d)) = O(l_W / W) (the bracket tends to -1.13 at large
     d), so the plain fixed-point iteration W <- R - l_W L already contracts by O(l_W / W) per
     step; secant steps on phi(W) = R - l_W L - W make it converge in ~3-5 solves.
+
+    With ``probe_radius`` > 0 (m) the same holds for the finite-probe model (the contact
+    conditions at the sphere are scale-free, only rho / l_W changes with W): the profile is
+    :func:`solve_profile_sphere` at (delta / l_W, probe_radius / l_W), and ``guess`` its
+    (beta, ln A).
     """
     R = s.film_radius
 
     def retract(W, g):
         lw = _lcurv_for(s, W)
-        p = solve_profile(delta / lw, guess=g)
+        if probe_radius > 0.0:
+            p = _sphere_from(delta / lw, probe_radius / lw, g)
+        else:
+            p = solve_profile(delta / lw, guess=g)
         return R - lw * p.retraction - W, p, lw
 
     W0 = R
@@ -1036,7 +1426,7 @@ def _solve_exact_area(delta: float, s: Scales, guess=None, tol=1e-13, max_iter=5
     if W1 <= 0:
         raise ValueError(_PAST_CENTRE.format(delta))
     for _ in range(max_iter):
-        phi1, p1, l1 = retract(W1, (p0.log_slope0, math.log(p0.amplitude)))
+        phi1, p1, l1 = retract(W1, _guess_from(p0))
         if abs(phi1) <= tol * R:
             return W1, p1, l1
         W2 = W1 - phi1 * (W1 - W0) / (phi1 - phi0) if phi1 != phi0 else W1 + phi1
@@ -1049,7 +1439,36 @@ def _solve_exact_area(delta: float, s: Scales, guess=None, tol=1e-13, max_iter=5
     raise RuntimeError(f"exact-area model: W iteration did not converge at delta = {delta} m")
 
 
-def geometric_model(delta, s: Scales, exact_area: bool = False) -> GeometricModel:
+def _guess_from(p):
+    """A solution's unknowns, as the solvers take them for a guess."""
+    if isinstance(p, SphereProfile):
+        return (p.contact_angle, math.log(p.amplitude))
+    return (p.log_slope0, math.log(p.amplitude))
+
+
+def _sphere_from(d: float, rho: float, guess=None, prev=()) -> SphereProfile:
+    """:func:`solve_profile_sphere` from ``guess``, or continuing the branch ``prev`` if its
+    last depth is within a continuation step of ``d``; falling back to the default start
+    (which also covers the far-apart depths of a log-spaced schedule: a linear extrapolation
+    over a factor of several in depth is a worse start than the point probe's angle)."""
+    if prev and abs(d - prev[-1].delta) <= _BRANCH_STEP:
+        try:
+            return _sphere_branch([d], rho, _TRY_ITER, prev=prev[-2:])[-1]
+        except RuntimeError:
+            pass
+    if guess is not None:
+        try:
+            return solve_profile_sphere(d, rho, guess=guess, max_iter=_TRY_ITER)
+        except RuntimeError:
+            pass
+    return solve_profile_sphere(d, rho)
+
+
+_TRY_ITER = 15  # Newton shots for a start that may be poor, before the fallback
+
+
+def geometric_model(delta, s: Scales, exact_area: bool = False, probe_radius: float = 0.0,
+                    nan_on_failure: bool = False) -> GeometricModel:
     """Geometric-model force, lifted volume and energies at the depths ``delta`` (SI).
 
     Parameters
@@ -1067,49 +1486,155 @@ def geometric_model(delta, s: Scales, exact_area: bool = False) -> GeometricMode
         model keeps the paper's other approximation, zeta(W) = 0 (deformation localised well
         inside the film), so it is only meaningful while l_curv << W.
 
+    probe_radius : float
+        Radius of the spherical probe (m), >= 0 and <= PROBE_RADIUS_MAX l_curv.  0 (default):
+        the paper's point probe.  > 0: the sheet wraps the sphere up to a free contact line
+        (:func:`solve_profile_sphere`); ``alpha`` is then the contact angle beta, which may
+        exceed pi/2 (the sheet wrapped past the equator), and ``contact_radius`` is filled.
+        Combines with ``exact_area`` (the profile at (delta / l_W, probe_radius / l_W)).
+    nan_on_failure : bool
+        False (default): a depth without a solution raises (see Raises).  True: it gives NaN
+        in every per-depth array instead (so does a depth beyond DELTA_MAX l_curv).
+
     Returns
     -------
     GeometricModel
         Arrays of the same length as ``delta`` (a scalar gives length-1 arrays).
 
+    Raises
+    ------
+    ValueError
+        A depth or radius out of range.
+    RuntimeError
+        No solution at some depth (with a probe: past the depth where the sheet's neck above
+        the sphere closes, see docs/THEORY_FINITE_PROBE.md), unless ``nan_on_failure``.
+
     Notes
     -----
     Units of the dimensionless solver (:func:`solve_profile`): lengths l, forces gamma R',
     energies gamma R' l, volumes l^3, with (R', l) = (R, l_curv) or (W, l_W); rho g l^3 =
-    gamma R' makes these consistent.  Depths are solved independently (each from the
-    interpolated initial-guess table, 2-3 Newton shots), so they need not be sorted.
+    gamma R' makes these consistent.  Point probe: depths are solved independently (each from
+    the interpolated initial-guess table, 2-3 Newton shots), so they need not be sorted.  With
+    a probe they are solved in increasing order, each from the previous ones (continuation);
+    the results do not depend on the order given, to the solver's tolerance.
     """
     d = np.atleast_1d(np.asarray(delta, dtype=float))
     if d.ndim != 1:
         raise ValueError("delta must be a scalar or a 1-D array of depths (m)")
     if np.any(~np.isfinite(d)) or np.any(d < 0):
         raise ValueError("depths must be finite and >= 0 (m)")
+    return _geometric_arrays(d, s, exact_area, _probe_radius_arg(probe_radius, s),
+                             strict=not nan_on_failure)
+
+
+def _probe_radius_arg(probe_radius, s: Scales) -> float:
+    rp = float(probe_radius)
+    if not (math.isfinite(rp) and rp >= 0.0):
+        raise ValueError(f"probe_radius must be a finite radius >= 0 (m); got {probe_radius!r}")
+    if rp > PROBE_RADIUS_MAX * s.curvature_length:
+        raise ValueError(f"probe_radius {rp} m exceeds PROBE_RADIUS_MAX l_curv = "
+                         f"{PROBE_RADIUS_MAX * s.curvature_length} m")
+    return rp
+
+
+def _geometric_arrays(d: np.ndarray, s: Scales, exact_area: bool, rp: float,
+                      strict: bool) -> GeometricModel:
+    """:func:`geometric_model` on validated depths ``d`` and probe radius ``rp`` (m); with
+    ``strict`` False a depth without a solution gives NaN instead of raising."""
     gamma, R = s.surface_tension, s.film_radius
     out = {k: np.zeros_like(d) for k in ("force", "volume", "u_gravity", "u_surface", "alpha")}
     W_arr = np.full_like(d, R)
-    for i, di in enumerate(d):
+    contact = np.zeros_like(d) if rp > 0.0 else None
+    prev = []  # finite probe: the solutions so far, continued in increasing depth
+    order = np.argsort(d, kind="stable") if rp > 0.0 else range(len(d))
+    for i in order:
+        di = d[i]
         if di == 0.0:
             continue
-        if exact_area:
-            W, p, lw = _solve_exact_area(di, s)
-            Rp = W
-            out["u_surface"][i] = math.pi * gamma * (R * R - W * W)
-        else:
-            lw = s.curvature_length
-            if di / lw > DELTA_MAX:
-                raise ValueError(f"depth {di} m exceeds DELTA_MAX l_curv = {DELTA_MAX * lw} m")
-            p = solve_profile(di / lw)
-            Rp = R
-            W = R - lw * p.retraction
-            out["u_surface"][i] = gamma * R * lw * p.u_surface
+        try:
+            if exact_area:
+                g = _guess_from(prev[-1]) if prev else None
+                W, p, lw = (_solve_exact_area(di, s, guess=g, probe_radius=rp) if rp > 0.0
+                            else _solve_exact_area(di, s))
+                Rp = W
+                u_surface = math.pi * gamma * (R * R - W * W)
+            else:
+                lw = s.curvature_length
+                if di / lw > DELTA_MAX:
+                    raise ValueError(f"depth {di} m exceeds DELTA_MAX l_curv = {DELTA_MAX * lw} m")
+                p = _sphere_from(di / lw, rp / lw, prev=prev) if rp > 0.0 else solve_profile(di / lw)
+                Rp = R
+                W = R - lw * p.retraction
+                u_surface = gamma * R * lw * p.u_surface
+        except (RuntimeError, ValueError):
+            if strict:
+                raise
+            for k in out:
+                out[k][i] = math.nan
+            W_arr[i] = math.nan
+            if contact is not None:
+                contact[i] = math.nan
+            continue
+        out["u_surface"][i] = u_surface
         out["force"][i] = gamma * Rp * p.force
         out["volume"][i] = lw**3 * p.volume
         out["u_gravity"][i] = gamma * Rp * lw * p.u_gravity
-        out["alpha"][i] = p.alpha
+        if rp > 0.0:
+            out["alpha"][i] = p.contact_angle
+            contact[i] = lw * p.contact_radius
+            prev = (prev + [p])[-2:]
+        else:
+            out["alpha"][i] = p.alpha
         W_arr[i] = W
     return GeometricModel(depth=d, force=out["force"], volume=out["volume"],
                           u_gravity=out["u_gravity"], u_surface=out["u_surface"],
-                          edge_radius=W_arr, alpha=out["alpha"], exact_area=bool(exact_area))
+                          edge_radius=W_arr, alpha=out["alpha"], exact_area=bool(exact_area),
+                          probe_radius=rp, contact_radius=contact)
+
+
+def F_geo_finite_probe(depths, scales: Scales, probe_radius, exact_area: bool = False):
+    """Geometric-model force with a spherical probe of radius ``probe_radius``, for the analysis.
+
+    Vectorised over ``depths``: the hook an analysis calls to set the finite-probe geometric
+    model beside a measured force curve (and :func:`geometric_model`'s point probe).
+
+    Parameters
+    ----------
+    depths : float or array_like
+        Depths of the probe's lowest point (m), any shape, any order.  A negative or non-finite
+        depth gives NaN; 0 gives 0.
+    scales : Scales
+    probe_radius : float
+        Sphere radius (m), 0 <= probe_radius <= PROBE_RADIUS_MAX l_curv (0: the point probe).
+    exact_area : bool
+        Use the exact exposed area (see :func:`geometric_model`).
+
+    Returns
+    -------
+    float or ndarray
+        F (N), the shape of ``depths``.  NaN where the model has no solution: with a probe,
+        past the depth at which the sheet's neck above the wrapped sphere closes (about
+        5-7 l_curv for rho / l_curv in 1e-3 .. 0.7; docs/THEORY_FINITE_PROBE.md), or beyond
+        DELTA_MAX l_curv.
+
+    Raises
+    ------
+    ValueError
+        ``probe_radius`` negative, non-finite or above PROBE_RADIUS_MAX l_curv.
+
+    Notes
+    -----
+    Cost: the depths are solved in increasing order by continuation, ~3-6 Newton shots each
+    (~20-60 ms a depth on an idle core), so an 80-depth curve takes a few seconds.
+    """
+    dd, scalar = _as_array(depths)
+    flat = dd.ravel()
+    rp = _probe_radius_arg(probe_radius, scales)
+    res = np.full(flat.shape, math.nan)
+    ok = np.isfinite(flat) & (flat >= 0.0)
+    if np.any(ok):
+        res[ok] = _geometric_arrays(flat[ok], scales, exact_area, rp, strict=False).force
+    return _out(res.reshape(dd.shape), scalar)
 
 
 def plateau_exact_area(s: Scales, delta) -> dict:

@@ -372,3 +372,195 @@ def test_scales_rejects_bad_input():
         th.scales(**bad)
     with pytest.raises(ValueError, match="poisson_ratio"):
         th.scales(**dict(FIG9, poisson_ratio=0.7))
+
+
+# --------------------------------------------------------------------------------------------
+# Finite probe: the sheet wrapping a sphere (solve_profile_sphere, geometric_model with
+# probe_radius, F_geo_finite_probe)
+# --------------------------------------------------------------------------------------------
+
+
+def _point_force_slope(d):
+    # dF_point/d(delta) by central differences (h = 1e-4 delta: error ~1e-8 relative).
+    h = 1e-4 * d
+    return (th.solve_profile(d + h).force - th.solve_profile(d - h).force) / (2 * h)
+
+
+@pytest.mark.parametrize("d", [0.3, 1.0, 2.5])
+def test_sphere_tends_to_point_probe(d):
+    p = th.solve_profile(d)
+    q = th.solve_profile_sphere(d, 1e-4)
+    # The first correction is O(rho) (next test), with F_point'(sec alpha - 1)/F_point
+    # <= 0.3 for these depths: |F/F_point - 1| <= 3e-5 at rho = 1e-4.  1e-4 leaves 3x margin;
+    # a wrong cap or contact condition would show as an O(1) or O(rho^0) difference.
+    assert q.force == pytest.approx(p.force, rel=1e-4)
+    assert q.energy == pytest.approx(p.energy, rel=1e-4)
+    # The sheet leaves the sphere at the point probe's angle, so c / rho -> sin(alpha) and
+    # c -> 0 with rho; same O(rho) budget.
+    assert q.contact_angle == pytest.approx(p.alpha, rel=1e-3)
+    assert q.contact_radius == pytest.approx(1e-4 * math.sin(p.alpha), rel=1e-3)
+    r = [th.solve_profile_sphere(d, rho).contact_radius for rho in (1e-3, 1e-2, 0.1, 0.5)]
+    assert np.all(np.diff(r) > 0) and all(ci <= rho for ci, rho in zip(r, (1e-3, 1e-2, 0.1, 0.5)))
+    # rho = 0 is the point probe itself.
+    z = th.solve_profile_sphere(d, 0.0)
+    assert z.force == p.force and z.contact_radius == 0.0
+
+
+@pytest.mark.parametrize("d", [0.3, 1.0, 2.0])
+def test_sphere_first_order_in_radius(d):
+    # To O(rho) a small sphere is a point probe at the depth of the apex of the tangent cone
+    # from the contact line: delta_eff = delta + rho (sec(alpha) - 1) (the cap's shape and the
+    # curvature of the free sheet over x < c are O(rho^2)).  So
+    # dF/d(rho) at rho = 0 is F_point'(delta) (sec(alpha) - 1).  At rho = 1e-3 the O(rho^2)
+    # remainder is measured at <= 0.15 % of the O(rho) term for these depths: tolerance 1 %.
+    p = th.solve_profile(d)
+    rho = 1e-3
+    slope = (th.solve_profile_sphere(d, rho).force - p.force) / rho
+    assert slope == pytest.approx(_point_force_slope(d) * (1 / math.cos(p.alpha) - 1), rel=1e-2)
+
+
+@pytest.mark.parametrize("d, rho", [(0.3, 0.17), (1.37, 0.5), (2.5, 0.33)])
+def test_sphere_force_is_energy_derivative(d, rho):
+    # F = 2 pi sin(beta) + 2 pi int_cap x (-zeta) dx must be dU/d(delta) at fixed rho, with U
+    # over the whole sheet (cap included).  (2.5, 0.33) has the sheet wrapped past the
+    # equator.  Same finite-difference budget as the point probe (h = 1e-4 delta): tolerance
+    # 1e-6; measured <= 2e-9.
+    p = th.solve_profile_sphere(d, rho)
+    assert p.wrapped == (d == 2.5)
+    g = (p.contact_angle, math.log(p.amplitude))
+    h = 1e-4 * d
+    up = th.solve_profile_sphere(d + h, rho, guess=g)
+    um = th.solve_profile_sphere(d - h, rho, guess=g)
+    assert (up.energy - um.energy) / (2 * h) == pytest.approx(p.force, rel=1e-6)
+    # Archimedes (the free Euler-Lagrange equation integrated once): F = rho g V; to the
+    # solver's far-field cut (~1e-9), tolerance 1e-8 as for the point probe.
+    assert p.volume == pytest.approx(p.force, rel=1e-8)
+    # The contact line is on the sphere.
+    assert p.contact_height == pytest.approx(-d + rho * (1 - math.cos(p.contact_angle)), rel=1e-12)
+    assert 0 < p.contact_radius <= rho
+
+
+def test_sphere_matching_radius_does_not_matter(monkeypatch):
+    # The matching radius is a numerical choice (max(1, 2 rho)); the solution must not depend
+    # on it.  Matching at 1.7 instead of 1 moves the inner/outer split and the Bi-mode
+    # amplification (x ~ e^(4/3 x^1.5)), so agreement at ~1e-12 (measured 1e-15) is the
+    # solver's tolerance; 1e-9 allows for the extra amplification.
+    ref = th.solve_profile_sphere(1.0, 0.33)
+    monkeypatch.setattr(th, "_sphere_match", lambda rho: 1.7)
+    q = th.solve_profile_sphere(1.0, 0.33)
+    assert q.force == pytest.approx(ref.force, rel=1e-9)
+    assert q.energy == pytest.approx(ref.energy, rel=1e-9)
+
+
+def test_sphere_force_grows_with_radius():
+    # Regime III (delta < 1.37 l_curv): at fixed depth a larger sphere lifts more (the cap
+    # both pushes the free sheet's virtual apex deeper and displaces liquid itself).
+    radii = [0.0, 0.016, 0.05, 0.17, 0.33, 0.5]
+    for d in (0.3, 1.0):
+        f = [th.solve_profile_sphere(d, rho).force for rho in radii]
+        assert np.all(np.diff(f) > 0), (d, f)
+
+
+def test_sphere_small_slope_series():
+    # Small slopes: the linearised model (paraboloid cap zeta = -delta + x^2 / 2 rho, Airy
+    # sheet beyond c) is invariant under zeta -> lambda zeta, rho -> rho / lambda, so
+    # F / F_III depends on y = rho delta / l_curv^2 only, and expanding the matching at c
+    # (c = rho zeta'(c), Ai(c) / -Ai'(c) = (1 - c3 c + c^2 / 2 c3) / c3) gives
+    #     F / F_point = 1 + (c3^2 / 2) y + (c3^4 / 2) y^2 + O(y^3, delta^2 y).
+    # (Not 1 + 0.73 rho / l_curv: the contact radius c ~ c3 rho delta, not rho, enters.)
+    # At delta = 0.003 the remainder is O(y^3) ~ 3e-8 and O(delta^2 y) ~ 3e-8 against a
+    # correction of 8e-4: tolerance 1e-4 relative to the correction.
+    c3 = th.AIRY_C3
+    d = 0.003
+    p = th.solve_profile(d)
+    for rho in (0.2, 1.0):
+        y = rho * d
+        q = th.solve_profile_sphere(d, rho)
+        series = c3**2 / 2 * y + c3**4 / 2 * y**2
+        assert q.force / p.force - 1 == pytest.approx(series, rel=1e-4)
+
+
+def test_geometric_model_with_probe(fig9):
+    s = fig9
+    l = s.curvature_length
+    rp = 0.17 * l
+    d = np.array([1.0, 0.0, 0.3, 2.5]) * l  # unsorted, with the flat state
+    gm = th.geometric_model(d, s, probe_radius=rp)
+    assert gm.force[1] == 0 and gm.contact_radius[1] == 0 and gm.probe_radius == rp
+    for i in (0, 2, 3):
+        q = th.solve_profile_sphere(d[i] / l, 0.17)
+        # SI scaling of the dimensionless solution (gamma R, l_curv); continuation vs a fresh
+        # start converge to the same solution to the Newton tolerance: 1e-9.
+        assert gm.force[i] == pytest.approx(s.surface_tension * s.film_radius * q.force, rel=1e-9)
+        assert gm.contact_radius[i] == pytest.approx(l * q.contact_radius, rel=1e-9)
+        assert gm.alpha[i] == pytest.approx(q.contact_angle, rel=1e-9)
+        assert gm.edge_radius[i] == pytest.approx(s.film_radius - l * q.retraction, rel=1e-12)
+    assert np.allclose(gm.force[[0, 2, 3]], s.rho_g * gm.volume[[0, 2, 3]], rtol=1e-8)
+    assert "contact_radius" in gm.as_dict()
+    assert "contact_radius" not in th.geometric_model(d, s).as_dict()
+    with pytest.raises(ValueError, match="probe_radius"):
+        th.geometric_model(d, s, probe_radius=1.01 * th.PROBE_RADIUS_MAX * l)
+    with pytest.raises(ValueError, match="probe_radius"):
+        th.geometric_model(d, s, probe_radius=-1e-6)
+
+
+def test_exact_area_with_probe_is_energy_derivative(fig9):
+    s = fig9
+    dl, rp = 1.5 * s.curvature_length, 0.33 * s.curvature_length
+    h = 1e-4 * dl
+
+    def energy(x):
+        g = th.geometric_model(x, s, exact_area=True, probe_radius=rp)
+        return g.u_gravity[0] + g.u_surface[0]
+
+    gm = th.geometric_model(dl, s, exact_area=True, probe_radius=rp)
+    # As for the point probe: F = 2 pi gamma W (sin beta + cap) = dU/d(delta) if W is
+    # self-consistent; FD budget 1e-6.
+    assert (energy(dl + h) - energy(dl - h)) / (2 * h) == pytest.approx(gm.force[0], rel=1e-6)
+    paper = th.geometric_model(dl, s, probe_radius=rp)
+    assert gm.edge_radius[0] < s.film_radius and gm.force[0] < paper.force[0]
+
+
+def test_F_geo_finite_probe(fig9):
+    s = fig9
+    l = s.curvature_length
+    rp = 0.05 * l
+    d = np.array([[2.0, 0.5], [0.0, np.nan]]) * l
+    f = th.F_geo_finite_probe(d, s, rp)
+    assert f.shape == d.shape
+    assert f[1, 0] == 0 and np.isnan(f[1, 1])
+    gm = th.geometric_model(np.array([0.5, 2.0]) * l, s, probe_radius=rp)
+    assert f[0, 1] == pytest.approx(gm.force[0], rel=1e-9)
+    assert f[0, 0] == pytest.approx(gm.force[1], rel=1e-9)
+    # Scalar in, float out; radius 0 is the point probe exactly.
+    f0 = th.F_geo_finite_probe(0.5 * l, s, 0.0)
+    assert isinstance(f0, float) and f0 == th.geometric_model(0.5 * l, s).force[0]
+    # Beyond the solver's range: NaN, not an exception.
+    assert np.isnan(th.F_geo_finite_probe(1.01 * th.DELTA_MAX * l, s, rp))
+    with pytest.raises(ValueError, match="probe_radius"):
+        th.F_geo_finite_probe(d, s, 2 * th.PROBE_RADIUS_MAX * l)
+
+
+def test_theory_command_probe_table():
+    from pathlib import Path
+
+    from mdfilm.cli.theory_cmd import theory_record, theory_table
+    from mdfilm.config import load_config
+
+    root = Path(__file__).resolve().parents[1]
+    cfg = load_config(root / "examples/quickstart.toml").with_overrides({"protocol.n_depths": 5})
+    plain_rec = theory_record(cfg)
+    assert "geometric_model_probe" not in plain_rec
+    assert "finite probe" not in theory_table(cfg, plain_rec)
+    rec = theory_record(cfg, probe=True)
+    gp = rec["geometric_model_probe"]
+    assert rec["probe_radius"] == cfg.indenter.radius
+    assert gp["depth"] == rec["geometric_model"]["depth"]
+    assert gp["force_point"] == rec["geometric_model"]["force"]
+    assert {len(v) for v in gp.values()} == {5}
+    # quickstart: R_i = 0.31 l_curv, down to 1.5 l_curv: the probe stiffens by up to ~13 %.
+    assert all(r > 1 for r in gp["ratio"]) and 1.05 < gp["ratio"][-1] < 1.3
+    table = theory_table(cfg, rec)
+    assert "finite probe" in table and "F_geo_probe" in table
+    assert table.startswith(theory_table(cfg, plain_rec).split("\nwarning")[0])
+    json.dumps(rec, allow_nan=False)
