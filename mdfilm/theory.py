@@ -11,6 +11,10 @@ This module is the reference that simulations are set beside.  It holds
   energy (:func:`solve_profile` in dimensionless units, :func:`geometric_model` in SI),
   including the variant that keeps the exact exposed area pi(R^2 - W^2)
   (``exact_area=True``, :func:`plateau_exact_area`);
+* the same model with a spherical probe of finite radius, the sheet wrapping the sphere up to a
+  free contact line (:func:`solve_profile_sphere`, ``geometric_model(..., probe_radius=r)``,
+  and :func:`F_geo_finite_probe`, the vectorised force for the analysis;
+  docs/THEORY_FINITE_PROBE.md);
 * :func:`to_json_dict`, the JSON record the ``mdfilm theory`` command writes.
 
 Everything is SI in and SI out (plain floats and NumPy arrays); the module imports neither
@@ -1234,8 +1238,14 @@ def solve_profile_sphere(delta_over_lcurv, probe_radius_over_lcurv, *, guess=Non
     # Deep, with the sheet wrapped far past where the point probe's angle would put it:
     # continuation in delta along the solution branch, from a depth where the point probe's
     # angle is a good guess.
-    steps = np.arange(_BRANCH_START, d, _BRANCH_STEP)
-    return _sphere_branch(np.append(steps, d), rho, max_iter)[-1]
+    steps = np.append(np.arange(_BRANCH_START, d, _BRANCH_STEP), d)
+    try:
+        return _sphere_branch(steps, rho, max_iter)[-1]
+    except RuntimeError as e:
+        raise RuntimeError(f"finite-probe model: no solution found at delta/l_curv = {d:g}, "
+                           f"rho/l_curv = {rho:g} (continuation in depth from "
+                           f"{_BRANCH_START:g} stopped: {e}; the solution branch ends where "
+                           f"the sheet's neck above the sphere closes)") from None
 
 
 #: Continuation in depth (units l_curv) for the finite-probe solver: start and step.
