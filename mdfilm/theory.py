@@ -1083,9 +1083,6 @@ class _SphereShot(_MatchedShot):
         self.rho = rho
         self.x_match = _sphere_match(rho)
 
-    def start(self, theta: float) -> None:  # no start point to set: the contact point is it
-        pass
-
     def __call__(self, beta: float, la: float):
         self.count += 1
         yi, pi_ = _sphere_inner(beta, self.d, self.rho, self.atol, self.record, self.x_match)
@@ -1218,7 +1215,8 @@ def solve_profile_sphere(delta_over_lcurv, probe_radius_over_lcurv, *, guess=Non
     -----
     Accuracy as :func:`solve_profile` (DOP853 at rtol 1e-13, Newton step below 1e-11): the
     force agrees with dU/d(delta) by finite differences to ~1e-9, and with the point probe's
-    at rho -> 0 to O(rho).  ~10-40 ms a solve.
+    at rho -> 0 to O(rho).  3-7 Newton shots at delta <= 2.5 l_curv, each about half a
+    point-probe shot (the inner side starts at the contact radius, not at 1e-6).
     """
     d = float(delta_over_lcurv)
     rho = float(probe_radius_over_lcurv)
