@@ -1025,8 +1025,9 @@ def _check_graded(cfg: Config) -> None:
     if cfg.film.radius / h["film_spacing"] < 10.0:
         raise err("domain.film_spacing", d.film_spacing,
                   f"at most film.radius/10 = {_mm(cfg.film.radius / 10)}",
-                  "the film must span at least 10 elements across its radius (auto: "
-                  f"domain.spacing/2 = {_mm(h['film_spacing'])})")
+                  "the film must span at least 10 elements across its radius"
+                  + (f" (auto: domain.spacing/2 = {_mm(h['film_spacing'])})"
+                     if d.film_spacing == AUTO else ""))
     if cfg.film.model == "lattice":
         raise err("film.model", "lattice",
                   '"tension_field" on domain.mesh = "graded"',
@@ -1070,25 +1071,33 @@ def _warn_resolution(cfg: Config, warn: list[str]) -> None:
     """Warnings: the explicit unstable time step, the resolution, the domain size."""
     d, ind, ig = cfg.domain, cfg.indenter, cfg.integrator
     a, R, lc = d.spacing, cfg.film.radius, cfg.capillary_length
+    a_key, a_probe, probe_key = "domain.spacing", a, "domain.spacing"
+    if d.mesh == "graded":  # the film's and the probe's element sizes, not the bath's
+        from .mesh import graded_sizes
+
+        h = graded_sizes(cfg)
+        a, a_key = h["film_spacing"], "domain.film_spacing"
+        a_probe, probe_key = h["min_spacing"], "domain.min_spacing"
     if ig.dt != AUTO and cfg.omega_max * ig.dt >= 2.0:
         warn.append(f"integrator.dt = {ig.dt:.4g}: omega_max dt = {cfg.omega_max * ig.dt:.3g} "
                     ">= 2, beyond velocity Verlet's stability limit (allowed by "
                     "integrator.allow_unstable_dt)")
     if lc / a < 4.0:
-        warn.append(f"domain.spacing = {_mm(a)}: l_c/a = {lc / a:.3g} < 4, the capillary "
+        warn.append(f"{a_key} = {_mm(a)}: l_c/a = {lc / a:.3g} < 4, the capillary "
                     f"length (l_c = {_mm(lc)}) is coarsely resolved")
     if d.half_width < R + 4.0 * lc:
         warn.append(f"domain.half_width = {_mm(d.half_width)}: less than film.radius + 4 l_c "
                     f"= {_mm(R + 4 * lc)}, the periodic images may feel each other")
     lam = cfg.wrinkle_wavelength
     if lam < 4.0 * a:
-        warn.append(f"domain.spacing = {_mm(a)}: the wrinkle wavelength lambda = "
+        warn.append(f"{a_key} = {_mm(a)}: the wrinkle wavelength lambda = "
                     f"2 pi (B/(rho g))^(1/4) = {_mm(lam)} is below 4 lattice spacings "
                     f"(lambda/a = {lam / a:.3g}): wrinkles are not resolved and form at the "
                     "lattice scale")
-    if ind.radius < a:
-        warn.append(f"indenter.radius = {_mm(ind.radius)}: narrower than the lattice spacing "
-                    f"domain.spacing = {_mm(a)}, the indenter can slip between particles")
+    if ind.radius < a_probe:
+        what = "lattice spacing" if d.mesh == "lattice" else "element size at the probe"
+        warn.append(f"indenter.radius = {_mm(ind.radius)}: narrower than the {what} "
+                    f"{probe_key} = {_mm(a_probe)}, the indenter can slip between particles")
     if ind.radius > R:
         warn.append(f"indenter.radius = {_mm(ind.radius)}: wider than the film "
                     f"(film.radius = {_mm(R)})")

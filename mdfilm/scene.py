@@ -45,6 +45,8 @@ class SceneParameters:
         ``gamma/a`` and ``gamma a``.
     curvature_length : float
         ``l_curv / a``.
+    probe_spacing : float
+        ``a``: the element size at the probe (1 on the lattice).
     """
 
     config: object = None
@@ -58,6 +60,7 @@ class SceneParameters:
     indenter_stiffness: float = 0.0
     max_force: float = 0.0
     curvature_length: float = 0.0
+    probe_spacing: float = 1.0
 
     @classmethod
     def from_config(cls, cfg, probe_spacing: float = 1.0, **extra):
@@ -89,7 +92,7 @@ class SceneParameters:
                    requested_indenter_radius=ind.radius / a,
                    max_depth=ind.depth / a, indenter_stiffness=stiffness,
                    max_force=1.5 * plateau, curvature_length=cfg.curvature_length / a,
-                   **extra)
+                   probe_spacing=h, **extra)
 
 
 @dataclass

@@ -140,10 +140,12 @@ class Indenter(Term):
 
     @classmethod
     def decide(cls, scene):
-        if scene.requested_indenter_radius < MIN_INDENTER_RADIUS:
+        h = getattr(scene, "probe_spacing", 1.0)  # the element size at the probe (a)
+        if scene.requested_indenter_radius < MIN_INDENTER_RADIUS * h:
+            size = "a" if h == 1.0 else f"x the {h:.3g} a elements there"
             return Decision(True, (
                 f"the probe; radius {scene.requested_indenter_radius:.3g} a is narrower than "
-                f"the lattice: its contact sphere is raised to {MIN_INDENTER_RADIUS:g} a (a "
+                f"the mesh: its contact sphere is raised to {MIN_INDENTER_RADIUS:g} {size} (a "
                 "smaller sphere slips through the mesh)"))
         return Decision(True, "the probe")
 
