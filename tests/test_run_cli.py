@@ -368,6 +368,8 @@ def test_contact_off_builds_no_neighbour_list(tmp_path, monkeypatch):
     back = mr.load_result(res.out_dir)
     for k in ("depth", "force", "volume", "edge_radius", "step", "time"):
         assert np.array_equal(getattr(back, k), getattr(res, k)), k
-    assert np.array_equal(back.final_positions, res.final_positions)
+    # the trajectory stores nm (x 1e9); read back / 1e9: within 1 ulp of the metres
+    assert np.all(np.abs(back.final_positions - res.final_positions)
+                  <= np.spacing(np.abs(res.final_positions)))
     assert back.config == cfg
     assert os.path.isfile(res.out_dir / "trajectory.h5")

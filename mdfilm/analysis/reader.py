@@ -1,6 +1,7 @@
 """Reading a run directory for analysis: ``force.csv``, ``trajectory.h5`` and the config.
 
-The layout is the one :mod:`mdfilm.io.h5md` writes (H5MD 1.1, SI). Frames are read one at a
+The layout is the one :mod:`mdfilm.io.h5md` writes (H5MD 1.1; its ``particles/`` group in nm,
+converted back here: everything this module returns is SI). Frames are read one at a
 time (a long run's trajectory need not fit in memory). A run that is still going (or was
 killed) has ``force.csv.partial`` / ``trajectory.h5.partial`` instead of the final names: those
 are read too (the HDF5 file in SWMR mode) and :attr:`RunDir.partial` says so.
@@ -18,11 +19,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..io.h5md import GROUP, to_si
 from ..io.runfiles import FORCE_CSV, PARTIAL, TRAJECTORY, read_force_csv
 
 __all__ = ["NotARunDirectory", "RunDir", "Frame", "parse_frames"]
-
-GROUP = "particles/trajectory"
 
 
 class NotARunDirectory(ValueError):
@@ -219,8 +219,9 @@ class RunDir:
         return out
 
     def positions(self, i: int) -> np.ndarray:
-        """Positions of frame ``i`` in m, ``(N, 3)``."""
-        return self._h5[GROUP + "/position/value"][int(i)]
+        """Positions of frame ``i`` in m, ``(N, 3)`` (the file stores nm)."""
+        ds = self._h5[GROUP + "/position/value"]
+        return to_si(ds, ds[int(i)])
 
     def frame(self, i: int) -> Frame:
         n = self.n_frames
@@ -244,7 +245,7 @@ class RunDir:
         """Periodic lengths ``(Lx, Ly)`` in m."""
         e = self._h5[GROUP + "/box/edges/value"]
         if e.shape[0]:
-            return np.asarray(e[-1][:2], float)
+            return to_si(e, e[-1][:2])
         return self.lattice.box * self.units.length
 
     @cached_property

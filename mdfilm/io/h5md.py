@@ -1,4 +1,4 @@
-"""The trajectory file, ``trajectory.h5``: H5MD 1.1 (https://nongnu.org/h5md/), SI units.
+"""The trajectory file, ``trajectory.h5``: H5MD 1.1 (https://nongnu.org/h5md/).
 
 Layout (``{step, time, value}`` is an H5MD time-dependent element: ``step`` int64 [T],
 ``time`` float64 [T], ``value`` [T, ...])::
@@ -9,9 +9,9 @@ Layout (``{step, time, value}`` is an H5MD time-dependent element: ``step`` int6
         modules/units/         version = [1, 0], system = "SI"
     particles/trajectory/      all particles in one group (MDAnalysis reads the first group)
         box/                   dimension = 3, boundary = ["periodic", "periodic", "none"]
-            edges/             {step, time, value [T, 3]} in m: (Lx, Ly, nominal z edge)
-        position/              {step, time, value [T, N, 3]} in m
-        velocity/              {step, time, value [T, N, 3]} in m per reduced time unit
+            edges/             {step, time, value [T, 3]} in nm: (Lx, Ly, nominal z edge)
+        position/              {step, time, value [T, N, 3]} float64, in nm
+        velocity/              {step, time, value [T, N, 3]} in nm per reduced time unit
                                (dynamic mode only)
         species                [N] int32: 1 = sheet, 0 = liquid surface (time-independent)
     observables/               one element per frame, the same rows as the frames:
@@ -35,18 +35,31 @@ Frames are written every ``output.trajectory_every`` records, starting with the 
 always for the last record. ``time`` is reduced time (dynamic mode) or the cumulative
 relaxation count (quasi-static mode), as in ``force.csv``.
 
-Units (H5MD 1.1 units module, system "SI"): every dataset with a physical dimension carries
-a ``unit`` attribute (fixed-length ASCII): "m" (positions, box edges, depths, lengths), "N",
-"J", "m3"; dimensionless ones "1". Every ``time`` dataset is "1": the model's time is the
-reduced time t/tau of a fictitious dynamics (dynamic mode) or a count of relaxation iterations
-(quasi-static mode), which its ``mdfilm_unit`` attribute names; velocities are "m" per that
-time. MDAnalysis (2.x) opens the file in one line with :func:`mdanalysis_universe`::
+Units (H5MD 1.1 units module, system "SI"; every ``unit`` attribute a scalar variable-length
+ASCII string, as the module asks). The ``particles/`` group -- what molecular-dynamics tools
+read -- is in **nanometres** (``unit = "nm"``, a unit MDAnalysis and the other H5MD readers
+know; a mm-scale film is ~1e6 nm, stored as float64): its ``value`` datasets also carry
+``mdfilm_si_factor = 1e-9`` (metres per stored unit: SI = value x factor; mdfilm's own readers
+divide by 1e9). Everything else is SI as in ``force.csv`` ("m", "N", "J", "m+3"; dimensionless
+columns "1"). No ``time`` dataset carries a ``unit``: the model's time is dimensionless (the
+reduced time t/tau of a fictitious dynamics, or a count of relaxation iterations), and the
+units module puts ``unit`` only on data with a physical dimension; each ``time`` has an
+``mdfilm_unit`` attribute naming which it is. For the same reason the velocities (nm per
+reduced time unit) carry no ``unit`` (MDAnalysis's table has no length-only velocity unit),
+only ``mdfilm_unit`` and ``mdfilm_si_factor``.
 
-    u = mdfilm.io.h5md.mdanalysis_universe("run/trajectory.h5")   # positions in m
+The stock MDAnalysis H5MD reader opens the file (``convert_units=False``: there is no time
+unit to convert; positions in nm; each frame's observables in ``ts.data``)::
 
-(its stock H5MD reader raises on any unit outside its short table -- "nm", "Angstrom",
-"ps", ... -- even with ``convert_units=False``; the helper passes a subclass that knows "m"
-and "1", and ``n_atoms``, which the minimal topology parser cannot count in a ``.h5`` file).
+    import MDAnalysis as mda
+    u = mda.Universe("run/trajectory.h5", format="H5MD", topology_format="MINIMAL",
+                     n_atoms=N, convert_units=False)
+
+(``format="H5MD"`` because MDAnalysis picks its H5MD reader by the extension ``.h5md`` only;
+``n_atoms`` because MDAnalysis has no H5MD topology parser; ``mda.Universe("data.lammps",
+path, topology_format="DATA", format="H5MD", convert_units=False)`` takes the topology, bonds
+and all, from the data file ``mdfilm export-lammps`` writes for the same scene instead.)
+:func:`mdanalysis_universe` is that call in one line, ``N`` read from the file.
 
 The file is written with HDF5's SWMR mode (``libver="latest"``; all datasets created first,
 then appended and flushed frame by frame), so a run killed mid-way leaves a readable
@@ -55,7 +68,6 @@ open refuses a file that was not closed).
 """
 from __future__ import annotations
 
-import functools
 import getpass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -72,12 +84,24 @@ GROUP = "particles/trajectory"
 FRAME_OBSERVABLES = ("depth", "force")
 FRAME_OBSERVABLES_AFTER = ("volume", "edge_radius")
 
-#: H5MD unit strings (H5MD 1.1 units module, system "SI"); "1": dimensionless (a numeric
-#: factor alone), which is what the model's time is: the reduced time t/tau of a fictitious
-#: dynamics, or a count of relaxation iterations
-H5MD_UNIT = {"m": "m", "N": "N", "J": "J", "m^3": "m3", "1": "1", "": None}
-#: The unit of every ``time`` dataset (and ``mdfilm_unit`` says which reduced time it is).
-TIME_UNIT = "1"
+#: H5MD unit strings of the SI columns (H5MD 1.1 units module, system "SI": a unit symbol and
+#: a signed power, "m+3"); "1": dimensionless (a numeric factor alone)
+H5MD_UNIT = {"m": "m", "N": "N", "J": "J", "m^3": "m+3", "1": "1", "": None}
+#: The unit of every ``time`` dataset: none (the model's time is dimensionless: the reduced
+#: time t/tau of a fictitious dynamics, or a count of relaxation iterations; MDAnalysis
+#: rejects "1"); its ``mdfilm_unit`` attribute says which it is.
+TIME_UNIT = None
+
+#: The length unit of the ``particles/`` group (positions, box edges; velocities per tau): one
+#: MDAnalysis knows. A stored value is ``metres * LENGTH_PER_M``; ``mdfilm_si_factor`` (m per
+#: stored unit) is written next to it.
+LENGTH_UNIT = "nm"
+LENGTH_PER_M = 1e9  # exact in float64: the conversions are one correctly rounded * or /
+LENGTH_SI_FACTOR = 1e-9
+
+#: Length units mdfilm's readers accept on ``particles/`` (stored units per metre): "nm" now,
+#: "m" (or no ``unit`` at all) in files written before the group moved to nm.
+_PER_M = {"nm": LENGTH_PER_M, "m": 1.0, None: 1.0}
 
 
 def _ascii(s: str) -> np.bytes_:
@@ -101,10 +125,46 @@ def _attr_value(v):
     return v if isinstance(v, (str, np.ndarray)) else str(v)
 
 
+def _vl_ascii(obj, name: str, value: str) -> None:
+    """A scalar variable-length ASCII string attribute (what the H5MD units module asks for
+    ``unit`` and ``system``; h5py reads it back as ``str``)."""
+    obj.attrs.create(name, str(value), dtype=h5py.string_dtype("ascii"))
+
+
 def _set_unit(ds, unit: str | None) -> None:
     u = H5MD_UNIT.get(unit, unit)
     if u:
-        ds.attrs["unit"] = _ascii(u)
+        _vl_ascii(ds, "unit", u)
+
+
+def _unit_of(ds) -> str | None:
+    u = ds.attrs.get("unit")
+    if isinstance(u, (bytes, np.bytes_)):
+        u = u.decode("ascii")
+    return None if u is None else str(u)
+
+
+def length_per_m(ds) -> float:
+    """Stored units per metre of a ``particles/`` length dataset (position, box edges,
+    velocity), from its ``unit`` attribute: 1e9 for "nm", 1 for "m" or no unit (files written
+    before the group moved to nm)."""
+    u = _unit_of(ds)
+    if u is None and "mdfilm_si_factor" in ds.attrs:  # the velocities: no H5MD unit
+        u = {LENGTH_SI_FACTOR: LENGTH_UNIT, 1.0: "m"}.get(float(ds.attrs["mdfilm_si_factor"]),
+                                                         f"{ds.attrs['mdfilm_si_factor']} m")
+    try:
+        return _PER_M[u]
+    except KeyError:
+        raise ValueError(f"{ds.file.filename}: {ds.name} has unit {u!r}, not a length unit "
+                         f"mdfilm reads ({', '.join(k for k in _PER_M if k)})") from None
+
+
+def to_si(ds, values) -> np.ndarray:
+    """``values`` read from the ``particles/`` length dataset ``ds``, in m (float64). "nm"
+    values are divided by 1e9: within 1 ulp of the metres the run computed."""
+    k = length_per_m(ds)
+    v = np.asarray(values, dtype=np.float64)
+    return v if k == 1.0 else v / k
 
 
 def write_tree(group: h5py.Group, tree: Mapping) -> None:
@@ -171,7 +231,7 @@ class TrajectoryWriter:
         self.frame_obs = list(FRAME_OBSERVABLES) + list(energy_columns) + list(
             FRAME_OBSERVABLES_AFTER)
         self.velocity = bool(velocity)
-        self.edges = np.array([box[0], box[1], z_edge], dtype=np.float64)
+        self.edges = np.array([box[0], box[1], z_edge], dtype=np.float64) * LENGTH_PER_M
         f = h5py.File(self.path, "w", libver="latest")
         self.f = f
         try:
@@ -188,7 +248,8 @@ class TrajectoryWriter:
 
     # ------------------------------------------------------------------ layout
     def _element(self, parent: h5py.Group, name: str, shape: tuple, dtype="f8",
-                 unit: str | None = None, time_unit: str = "", chunk_rows: int | None = None):
+                 unit: str | None = None, time_unit: str = "", chunk_rows: int | None = None,
+                 si_factor: float | None = None):
         g = parent.create_group(name)
         g.create_dataset("step", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="i8")
         t = g.create_dataset("time", shape=(0,), maxshape=(None,), chunks=(1024,), dtype="f8")
@@ -198,6 +259,8 @@ class TrajectoryWriter:
         v = g.create_dataset("value", shape=(0,) + shape, maxshape=(None,) + shape,
                              chunks=(rows,) + shape, dtype=dtype)
         _set_unit(v, unit)
+        if si_factor is not None:
+            v.attrs["mdfilm_si_factor"] = np.float64(si_factor)
         return g
 
     def _create(self, pos0, species, connectivity, parameters, time_unit, creator_version):
@@ -215,19 +278,22 @@ class TrajectoryWriter:
         c.attrs["version"] = _ascii(creator_version)
         um = h.create_group("modules").create_group("units")
         um.attrs["version"] = np.array([1, 0], dtype=np.int32)
-        um.attrs["system"] = _ascii("SI")
+        _vl_ascii(um, "system", "SI")
 
         p = f.create_group(GROUP)
         box = p.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         box.attrs["boundary"] = np.array([b"periodic", b"periodic", b"none"], dtype="S8")
-        e = self._element(box, "edges", (3,), unit="m", time_unit=time_unit, chunk_rows=256)
+        L, k = LENGTH_UNIT, LENGTH_SI_FACTOR
+        e = self._element(box, "edges", (3,), unit=L, time_unit=time_unit, chunk_rows=256,
+                          si_factor=k)
         e["value"].attrs["mdfilm_note"] = "z edge is nominal: 2 (max depth + indenter radius)"
-        self._element(p, "position", (n, 3), unit="m", time_unit=time_unit)
+        self._element(p, "position", (n, 3), unit=L, time_unit=time_unit, si_factor=k)
         if self.velocity:
-            # m per unit of the (dimensionless) reduced time: "m" in SI
-            v = self._element(p, "velocity", (n, 3), unit="m", time_unit=time_unit)
-            v["value"].attrs["mdfilm_unit"] = "m per reduced time unit tau"
+            # nm per unit of the (dimensionless) reduced time: no H5MD unit MDAnalysis reads
+            v = self._element(p, "velocity", (n, 3), unit=None, time_unit=time_unit,
+                              si_factor=k)
+            v["value"].attrs["mdfilm_unit"] = f"{L} per reduced time unit tau"
         sp = p.create_dataset("species", data=np.asarray(species, dtype=np.int32))
         sp.attrs["mdfilm_meaning"] = "1 = sheet (film), 0 = liquid surface"
 
@@ -279,8 +345,14 @@ class TrajectoryWriter:
                     src = old[f"{el}/{d}"]
                     dst = self.f[f"{el}/{d}"]
                     dst.resize(n_frames, axis=0)
-                    if n_frames:
-                        dst[:n_frames] = src[:n_frames]
+                    if not n_frames:
+                        continue
+                    data = src[:n_frames]
+                    if d == "value" and el.startswith(GROUP):
+                        k = length_per_m(src)  # a file written before the move to nm
+                        if k != LENGTH_PER_M:
+                            data = to_si(src, data) * LENGTH_PER_M
+                    dst[:n_frames] = data
             for col in self.columns:
                 src = old[f"mdfilm/force_curve/{col}"]
                 dst = self.f[f"mdfilm/force_curve/{col}"]
@@ -310,17 +382,19 @@ class TrajectoryWriter:
 
     def append_frame(self, row: Mapping, positions_m: np.ndarray,
                      velocities: np.ndarray | None = None, flush: bool = True) -> None:
-        """One frame: positions (m), the box, the observables at this record."""
+        """One frame: positions (m; stored in nm), the box, the observables at this record."""
         step, time = int(row["step"]), float(row["time"])
         f = self.f
         for el in self._frame_elements():
             self._append(f[f"{el}/step"], step)
             self._append(f[f"{el}/time"], time)
         self._append(f[f"{GROUP}/box/edges/value"], self.edges)
-        self._append(f[f"{GROUP}/position/value"], positions_m)
+        self._append(f[f"{GROUP}/position/value"],
+                     np.asarray(positions_m, dtype=np.float64) * LENGTH_PER_M)
         if self.velocity:
+            vel = np.zeros((self.n, 3)) if velocities is None else velocities
             self._append(f[f"{GROUP}/velocity/value"],
-                         np.zeros((self.n, 3)) if velocities is None else velocities)
+                         np.asarray(vel, dtype=np.float64) * LENGTH_PER_M)
         for o in self.frame_obs:
             self._append(f[f"observables/{o}/value"], row[o])
         self.n_frames += 1
@@ -352,17 +426,19 @@ def read_trajectory(path, frames: slice | int | None = None) -> dict:
 
     Returns a dict: ``position`` [T, N, 3] (or the selected frames) m, ``step``, ``time``,
     ``species``, ``box`` (Lx, Ly, z edge) m, ``observables`` name -> [T], ``force_curve``
-    column -> [R], ``config_toml``, ``flat_position``, ``relaxed_position``.
+    column -> [R], ``config_toml``, ``flat_position``, ``relaxed_position``, and in dynamic
+    mode ``velocity`` (m per tau). Everything SI: the nm of ``particles/`` converted back.
     """
     sel = slice(None) if frames is None else frames
     with h5py.File(path, "r", swmr=True) as f:
         p = f[GROUP]
         out = {
-            "position": p["position/value"][sel],
+            "position": to_si(p["position/value"], p["position/value"][sel]),
             "step": p["position/step"][sel],
             "time": p["position/time"][sel],
             "species": p["species"][...],
-            "box": p["box/edges/value"][-1] if p["box/edges/value"].shape[0] else None,
+            "box": to_si(p["box/edges/value"], p["box/edges/value"][-1])
+            if p["box/edges/value"].shape[0] else None,
             "observables": {k: f[f"observables/{k}/value"][...] for k in f["observables"]},
             "force_curve": {k: f[f"mdfilm/force_curve/{k}"][...]
                             for k in f["mdfilm/force_curve"]},
@@ -373,50 +449,41 @@ def read_trajectory(path, frames: slice | int | None = None) -> dict:
             "relaxed_position": f["mdfilm/relaxed_position"][...],
         }
         if "velocity" in p:
-            out["velocity"] = p["velocity/value"][sel]
+            out["velocity"] = to_si(p["velocity/value"], p["velocity/value"][sel])
     return out
 
 
-@functools.lru_cache(maxsize=None)
 def mdanalysis_reader():
-    """MDAnalysis's H5MD reader, told the SI unit strings this file uses ("m" lengths, a
-    dimensionless "1" time): its own table knows "nm", "Angstrom", "ps"... and raises on any
-    other, even with ``convert_units=False``. Nothing is converted: positions stay in m."""
+    """MDAnalysis's stock H5MD reader class (``MDAnalysis.coordinates.H5MD.H5MDReader``): it
+    opens the file as it is. (Kept for code that called it when the file's SI units needed a
+    subclass.)"""
     from MDAnalysis.coordinates.H5MD import H5MDReader
 
-    class MdfilmH5MDReader(H5MDReader):
-        format = "MDFILM_H5MD"
-        _unit_translation = {k: dict(v) for k, v in H5MDReader._unit_translation.items()}
-        # (h5py reads H5MD's fixed-length ASCII attributes as bytes: both spellings)
-        for kind, unit in (("length", "m"), ("time", "1"), ("velocity", "m")):
-            _unit_translation[kind][unit] = _unit_translation[kind][unit.encode()] = unit
-        del kind, unit
-
-        @staticmethod
-        def _format_hint(thing):  # never picked by extension: only when asked for by class
-            return False
-
-    return MdfilmH5MDReader
+    return H5MDReader
 
 
-def mdanalysis_universe(path):
-    """An ``MDAnalysis.Universe`` of ``trajectory.h5`` in one line (positions in m, as stored;
-    the observables of each frame are in ``universe.trajectory.ts.data``)::
+def mdanalysis_universe(path, **kwargs):
+    """An ``MDAnalysis.Universe`` of ``trajectory.h5`` in one line, with MDAnalysis's own H5MD
+    reader (positions and box in nm, as stored; the observables of each frame, SI, in
+    ``universe.trajectory.ts.data``)::
 
         u = mdfilm.io.h5md.mdanalysis_universe("run/trajectory.h5")
 
-    It is ``MDAnalysis.Universe(path, format=mdanalysis_reader(),
-    topology_format="MINIMAL", n_atoms=N, convert_units=False)``: ``n_atoms`` because the
-    minimal topology parser cannot count the atoms of a ``.h5`` file.
+    It is ``MDAnalysis.Universe(path, format="H5MD", topology_format="MINIMAL", n_atoms=N,
+    convert_units=False)``: ``format`` because MDAnalysis picks its H5MD reader by the
+    extension ``.h5md`` only, ``n_atoms`` because it has no H5MD topology parser, and no unit
+    conversion because the model's time has no unit. ``kwargs`` go to ``Universe``.
     """
     import MDAnalysis as mda
+    from MDAnalysis.coordinates.H5MD import H5MDReader
 
-    with h5py.File(path, "r", swmr=True) as f:
-        n = f[f"{GROUP}/position/value"].shape[1]
-    return mda.Universe(str(path), format=mdanalysis_reader(), topology_format="MINIMAL",
-                        n_atoms=n, convert_units=False)
+    # (opened as MDAnalysis opens it, so that it may already hold the file open)
+    n = H5MDReader.parse_n_atoms(str(path))
+    kw = dict(format="H5MD", topology_format="MINIMAL", n_atoms=n, convert_units=False)
+    kw.update(kwargs)
+    return mda.Universe(str(path), **kw)
 
 
-__all__ = ["GROUP", "H5MD_VERSION", "TrajectoryWriter", "count_rows", "mdanalysis_reader",
-           "mdanalysis_universe",
-           "read_trajectory", "write_tree"]
+__all__ = ["GROUP", "H5MD_VERSION", "LENGTH_PER_M", "LENGTH_SI_FACTOR", "LENGTH_UNIT",
+           "TrajectoryWriter", "count_rows", "length_per_m", "mdanalysis_reader",
+           "mdanalysis_universe", "read_trajectory", "to_si", "write_tree"]
