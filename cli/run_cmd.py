@@ -19,7 +19,7 @@ directory.
 
 \b
 The run directory (--out; default: <config dir>/<config stem>_run/) holds
-  trajectory.h5   H5MD 1.1 trajectory (positions in m), observables, topology, parameters
+  trajectory.h5   H5MD 1.1 trajectory (positions in nm, observables SI), topology, parameters
   force.csv       step,time,depth,force,e_<term>...,volume,edge_radius,archimedes,fmax,
                   converged,n_iter,phase in SI (m, N, J, m^3); time is reduced time
                   (dynamic mode) or the cumulative relaxation count (quasi-static mode)
