@@ -124,17 +124,19 @@ def main() -> None:
                + [f"pinned / formula, x = {x:g}" for x in XS]
                + [f"periodic pull, x = {x:g}" for x in XS]))
     print(_row(["---"] * (4 + 2 * len(XS))))
+    times = []
     for name, f in (("issue's sizes", 1.0), ("halved", 0.5)):
         t0 = time.perf_counter()
         m = graded(PAIR, f)
         pin, per = edge_pull(m, XS, rim=1.3 * R), edge_pull(m, XS)
-        print(_row([f"{name} ({time.perf_counter() - t0:.1f} s)",
-                    f"{m.n} ({int((~m.is_sheet).sum())})",
+        times.append(f"{name} {time.perf_counter() - t0:.1f} s")
+        print(_row([name, f"{m.n} ({int((~m.is_sheet).sum())})",
                     f"{chord_term(m) / (math.pi * pin.radius ** 2):.4f}",
                     f"{pin.bath_radius / pin.radius:.3f}"]
                    + [f"{v:.4f}" for v in over_formula(pin)] + [f"{v:.3f}" for v in per.pull]))
+    print(f"\nmesh and both pulls: {', '.join(times)}")
     up = os.popen("uptime").read().strip()
-    print(f"\ntotal {time.perf_counter() - t_all:.0f} s; uptime: {up}")
+    print(f"total {time.perf_counter() - t_all:.0f} s; uptime: {up}")
 
 
 if __name__ == "__main__":
