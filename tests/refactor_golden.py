@@ -2,11 +2,52 @@
 geometric-model solver, sweep loading and running, the force figure, the theory table).
 
 :func:`compute` runs every case on fixed inputs and returns its outputs as JSON-able data:
-floats exactly (JSON keeps a float's repr, which round-trips), arrays longer than a few values
-as their shape, dtype and SHA-256 of the raw bytes, paths with the temporary directory replaced
-by ``<tmp>``, exceptions as their type and one-line message. ``tests/data/refactor_golden.json``
-holds the outputs of the code *before* the refactoring; ``tests/test_refactor_golden.py``
-compares the current code's outputs with it, case by case, for equality.
+floats as floats (JSON keeps a float's repr, which round-trips; NaN and infinities as the
+strings "nan", "inf"), numeric arrays of up to ``SMALL`` values as lists, longer ones as their
+shape, dtype and values -- every value up to ``FULL`` (64); beyond, ``N_SAMPLE`` (64) values at
+fixed, evenly spaced indices plus the count of finite values and their sum, sum of magnitudes,
+min and max (the longest arrays here have 1,593 values: the file stays ~0.7 MB), paths with the
+temporary directory replaced by ``<tmp>``, exceptions as their type and one-line message.
+No float data is hashed (only inputs are: configs, the fake's traceback text).
+``tests/data/refactor_golden.json`` holds the outputs; ``tests/test_refactor_golden.py``
+compares the current code's outputs with it, case by case, with :func:`compare_case`.
+
+What "the same outputs" means: the same *behaviour*, on any machine. Bit-for-bit equality holds
+on one machine and one build only: numba compiles for the host processor, NumPy picks its
+exp/log/sin/power kernels per processor (AVX-512, AVX2, baseline: a few ulps apart), OpenBLAS
+its kernels (other summation orders), and IEEE 754 does not require transcendental functions to
+be correctly rounded. (The bitwise guarantees that are about the code -- a resumed run, 1 vs 2
+threads, numba's cache -- compare runs on one machine, and their tests stay bitwise.) So
+:func:`compare` checks
+
+* integers, booleans, None, dict keys, list lengths, array shapes, dtypes and sampled indices,
+  and the words of every string: exactly;
+* floats: ``|a - b| <= rtol max(|a|, |b|) + floor`` with ``rtol`` and ``floor`` per quantity
+  (:data:`RULES`, first match; the constants below say how each is derived): ``RTOL`` = 1e-12 by
+  default (a few ulps of input noise times the analysis' condition, <= 1000); local exponents
+  with an absolute floor (``ATOL_EXPONENT``: they are O(1) and ~0 in regime IV); spreads and
+  uncertainties with the floor ``RTOL`` x the value they belong to (they are differences); the
+  geometric model's outputs at ``RTOL_SOLVER`` = 1e-10 (an adaptive ODE solver and Newton);
+  the delta_* collapse fit's at ``RTOL_LM`` = 1e-6 (MINPACK's stopping tolerance); figure
+  coordinates on a linear axis with the floor ``RTOL`` x the axis' extent; every floor at least
+  ``TINY`` (1e-300: zero's sign, denormals); sums of sampled arrays within the sum of their
+  elements' tolerances;
+* numbers inside strings (messages, tables, CSV text): full-precision ones (>= 15 significant
+  digits) like floats; ones printed to 3-14 digits to one unit in their last printed digit (a
+  value within rounding noise of a rounding boundary prints either way); integers and 1-2 digit
+  numbers exactly;
+* what is decided by rounding, not by the code, only as far as its structure: the regime
+  windows of an exact power law (``NOISE``) and the step points of the adaptive ODE solver
+  (``GRID``: only the range they cover; the profile itself is compared at fixed radii);
+* a case that sits on a knife edge of the code (:data:`KNIFE_EDGES`) against its records on
+  both sides of it.
+
+The tolerances were checked (not tuned) against the old bitwise file recorded on another
+processor (largest difference 0.003 of its tolerance), against OpenBLAS/NumPy/numba variants
+(OPENBLAS_CORETYPE, NPY_DISABLE_CPU_FEATURES, NUMBA_CPU_NAME=generic: <= 7e-6 of it) and
+against emulated libms (every NumPy/math transcendental result moved by +-2 ulps, 10 seeds:
+<= 0.11 of it; +-4 and +-8 ulps: <= 0.32). A change of 1e-9 relative in a value compared at
+``RTOL`` or ``RTOL_SOLVER`` fails (tests/test_refactor_golden.py).
 
 Regenerate (only when a behaviour change is intended, and say so in the commit), from a
 checkout whose ``mdfilm`` is the reference::
@@ -19,10 +60,12 @@ Everything here is deterministic: no random numbers (the "noise" is a fixed sine
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -34,17 +77,49 @@ import numpy as np
 import test_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = 8  # arrays up to this size are stored value by value
+SMALL = 8  # arrays up to this size are stored as plain lists
+FULL = 64  # numeric arrays up to this size are stored value by value
+N_SAMPLE = 64  # longer ones: this many values at fixed, evenly spaced indices, and summaries
 
 
 # ---------------------------------------------------------------------------------------------
 # Serialisation
 # ---------------------------------------------------------------------------------------------
 
-def _digest(a: np.ndarray) -> dict:
-    a = np.ascontiguousarray(a)
-    return {"shape": list(a.shape), "dtype": str(a.dtype),
-            "sha256": hashlib.sha256(a.tobytes()).hexdigest()[:20]}
+def _float(v: float):
+    v = float(v)
+    return v if math.isfinite(v) else repr(v)  # "nan", "inf", "-inf": strict JSON
+
+
+def _array(a: np.ndarray) -> dict:
+    """A numeric array longer than ``SMALL``: shape, dtype and its values (all of them up to
+    ``FULL``; beyond, ``N_SAMPLE`` of them at fixed indices, plus the count of finite values
+    and their sum, sum of magnitudes, min and max). Flattened in C order."""
+    a = np.asarray(a)
+    flat = a.reshape(-1)
+    out = {"shape": list(a.shape), "dtype": str(a.dtype)}
+    if a.dtype.kind in "iub":  # integers and booleans: exact, every value
+        out["values"] = [v for v in flat.tolist()]
+        return out
+    flat = flat.astype(float)
+    if flat.size <= FULL:
+        out["values"] = [_float(v) for v in flat]
+        return out
+    idx = np.unique(np.linspace(0, flat.size - 1, N_SAMPLE).round().astype(np.int64))
+    fin = flat[np.isfinite(flat)]
+    out.update(index=idx.tolist(), values=[_float(v) for v in flat[idx]], n_finite=int(fin.size),
+               sum=_float(fin.sum()) if fin.size else None,
+               abs_sum=_float(np.abs(fin).sum()) if fin.size else None,
+               min=_float(fin.min()) if fin.size else None,
+               max=_float(fin.max()) if fin.size else None)
+    return out
+
+
+def is_array(x) -> bool:
+    """Whether a JSON value is an array as :func:`_array` writes it."""
+    return isinstance(x, dict) and set(x) >= {"shape", "dtype", "values"} and \
+        set(x) <= {"shape", "dtype", "values", "index", "n_finite", "sum", "abs_sum", "min",
+                   "max"}
 
 
 def plain(x, tmp: str | None = None):
@@ -53,15 +128,14 @@ def plain(x, tmp: str | None = None):
         if x.dtype.kind in "fiub" and x.size <= SMALL:
             return [plain(v, tmp) for v in x.tolist()]
         if x.dtype.kind in "fiub":
-            return _digest(x)
+            return _array(x)
         return [plain(v, tmp) for v in x.tolist()]
     if isinstance(x, (bool, np.bool_)):
         return bool(x)
     if isinstance(x, (int, np.integer)):
         return int(x)
     if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if math.isfinite(v) else repr(v)  # "nan", "inf": strict JSON
+        return _float(x)
     if isinstance(x, dict):
         return {str(k): plain(v, tmp) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -691,11 +765,41 @@ def force_plot_cases(tmp: Path) -> dict:
 
 # ---------------------------------------------------------------------------------------------
 
+#: Cases whose outcome hinges on a knife edge of the code, recorded a second time on the other
+#: side of it (the key gets ``ALT`` and the side appended); the current output must match one of
+#: the records. ``mdfilm.analysis.regimes._default_size`` sizes a window without a predicted
+#: range as ``ceil(0.5 n / log10(max/min))``; for these cases' depths (150 points over exactly
+#: five decades) the argument is 15 in exact arithmetic, and ``log10(0.1 / 1e-6)`` (the ratio
+#: rounds to 100000.00000000001) is 5.0 with a correctly rounded log10 but 4.999999999999999
+#: with a libm one ulp low (IEEE 754 does not require log10 to be correctly rounded): the
+#: window has 15 or 16 points, regime II of ``no_predictions`` sits elsewhere and what is
+#: fitted over it changes by O(1). Both are this code's behaviour.
+KNIFE_EDGES = {"analyze_force_curve/no_predictions": "log10 one ulp low",
+               "choose_window/open": "log10 one ulp low"}
+ALT = " @ "
+
+
+def _one_ulp_low(v: float) -> float:
+    return math.nextafter(v, -math.inf) if math.isfinite(v) and v != 0.0 else v
+
+
+def knife_edge_cases() -> dict:
+    """The :data:`KNIFE_EDGES` cases on the other side of their knife edge."""
+    log10 = math.log10
+    math.log10 = lambda x: _one_ulp_low(log10(x))
+    try:
+        out = regime_cases()
+    finally:
+        math.log10 = log10
+    return {f"{k}{ALT}{side}": out[k] for k, side in KNIFE_EDGES.items()}
+
+
 def compute() -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="mdfilm-golden-"))
     try:
         out = {}
         out.update(regime_cases())
+        out.update(knife_edge_cases())
         out.update(theory_cases())
         out.update(theory_table_cases())
         out.update(load_sweep_cases(tmp))
@@ -705,6 +809,345 @@ def compute() -> dict:
         shutil.rmtree(tmp, ignore_errors=True)
     # through JSON once, so that the result compares equal to the stored file's
     return json.loads(json.dumps(out, sort_keys=True, allow_nan=False))
+
+
+# ---------------------------------------------------------------------------------------------
+# Comparison (see the module docstring: what is compared how, and why)
+# ---------------------------------------------------------------------------------------------
+
+#: The default relative tolerance. Where the outputs differ between machines: NumPy's
+#: exp/log/sin/power kernels are chosen per processor (AVX-512, AVX2, baseline) and differ by up
+#: to a few ulps; OpenBLAS picks its kernels per processor (other summation orders); numba
+#: compiles for the host. So the inputs of the analysis (np.geomspace depths, the sine ripple)
+#: already differ by <= 4 ulps (9e-16), and the analysis amplifies that: local exponents are
+#: differences of logarithms over neighbouring points (|ln delta| ~ 14 over a step of 0.077 in
+#: ln delta: x180), least-squares fits and their residual-based uncertainties (the 1 % ripple:
+#: x100). 9e-16 x 1000 = 1e-12. Measured for the quantities under this rule (the others have
+#: their own rules below): at most 1e-15 relative between the machine that recorded the old
+#: bitwise file and an AMD EPYC, 7e-15 with emulated libms (every NumPy/math transcendental
+#: result moved by up to 2 ulps, 10 seeds; tests/golden_noise.py), 1.2e-14 at 8 ulps.
+RTOL = 1e-12
+
+#: Absolute floor for local exponents and their statistics (d ln F / d ln delta: dimensionless,
+#: O(1), and ~0 in the plateau IV, where a relative tolerance means nothing): their error is
+#: absolute, 4 ulps of ln F (|ln F| <= 16: 1.4e-14) over the step in ln delta (0.077): 2e-13;
+#: rounded up to RTOL's 1e-12. Measured: 1.3e-15 between the two machines, 1.1e-13 with libms
+#: 2 ulps off, 3.2e-13 with 8.
+ATOL_EXPONENT = 1e-12
+
+#: The geometric model (``theory.solve_profile``): DOP853 at rtol 1e-13 with adaptive steps,
+#: Newton until its step is below 1e-11. A last-bit change can flip a step-size decision, after
+#: which every later step commits other local errors (<= 1e-13 relative each; 200-1600 steps:
+#: ~sqrt(N) 1e-13 <= 4e-12), and can end Newton one iteration earlier (a step below 1e-11 in
+#: ln tan(alpha), ln A: <= 1e-11 relative). Ten times the larger: 1e-10.
+RTOL_SOLVER = 1e-10
+
+#: The delta_* collapse fit (``regimes._collapse_fit``): scipy's least_squares, method "lm"
+#: (MINPACK), stops at its default xtol = 1e-8 relative to the parameter vector
+#: (ln F_*, ln delta_*), |.| <= 20 here: if a last-bit change flips the stopping test, delta_* and
+#: F_* move by up to 2e-7 relative, the uncertainties (from the Jacobian there) likewise. 1e-6.
+#: (Measured: 200 inputs moved by +-2 ulps gave the same evaluation count and delta_* within
+#: 2e-15; the tolerance is the solver's, not the measurement's.)
+RTOL_LM = 1e-6
+
+#: Magnitudes below this count as zero (sign of zero, denormals).
+TINY = 1e-300
+
+
+@dataclasses.dataclass(frozen=True)
+class Tol:
+    """``|a - b| <= rtol max(|a|, |b|) + floor``, ``floor`` = max(``atol``, TINY, and per
+    ``scale``: "value" -> rtol |the sibling value this is the spread/uncertainty of|, "axis" ->
+    rtol max|limits| of the figure axis the coordinate is on when that axis is linear (0 on a
+    log axis), "norm" -> rtol max|array| (a matrix: entries share one scale))."""
+    rtol: float
+    atol: float = 0.0
+    scale: str = ""
+    why: str = ""
+
+
+NOISE = "noise"  # compared only as far as the keys at its root (see RULES)
+GRID = "grid"  # an adaptive integrator's step points: only their min and max are compared
+
+#: (pattern, rule): the first pattern (fnmatch) matching "case/key/key/..." (list indices left
+#: out) decides. Everything else: Tol(RTOL).
+RULES = [
+    # an exact power law (F = 3 delta): every local exponent is 1 to the last bit, so every
+    # window ties with every other and the chosen ones -- and whether regime I is found at all
+    # -- are decided by rounding (emulated libms: I found / "not spanned", windows anywhere)
+    ("analyze_force_curve/linear*/ok/regimes", NOISE),
+    ("analyze_force_curve/linear*/ok/transitions", NOISE),
+    ("analyze_force_curve/linear*/ok/indices", NOISE),
+    # the geometric model at given radii: a smooth function of the solution
+    ("solve_profile/r_eval*", Tol(RTOL_SOLVER, why="geometric model")),
+    # ... at the solver's own step points: their number and places are the step-size control's
+    # decisions (delta = 2 and 0.2 give one step more or less when delta moves by 10 ulps)
+    ("solve_profile/*/ok/r", GRID),
+    ("solve_profile/*/ok/zeta", GRID),
+    ("solve_profile/*", Tol(RTOL_SOLVER, why="geometric model")),
+    ("fit_delta_star/*", Tol(RTOL_LM, why="collapse fit")),
+    ("analyze_force_curve/*/transitions/delta_star/*", Tol(RTOL_LM, why="collapse fit")),
+    ("*/curve/p", Tol(RTOL, ATOL_EXPONENT, why="local exponent")),
+    ("*/curve/pe", Tol(RTOL, ATOL_EXPONENT, why="local exponent")),
+    ("*/mean_local_exponent", Tol(RTOL, ATOL_EXPONENT, why="local exponent")),
+    ("*/rms_exponent_deviation", Tol(RTOL, ATOL_EXPONENT, why="local exponent")),
+    ("choose_window/*/rms_deviation", Tol(RTOL, ATOL_EXPONENT, why="local exponent")),
+    # spreads and uncertainties are differences (of fits over neighbouring windows; of data and
+    # fit): their error is that of the value they belong to, not a fraction of themselves
+    ("*window_spread", Tol(RTOL, scale="value", why="spread of a value")),
+    ("*uncertainty", Tol(RTOL, scale="value", why="uncertainty of a value")),
+    ("force_plot/*/figure/axes/patches/transform", Tol(RTOL, scale="norm", why="a matrix")),
+    ("force_plot/*/figure/axes/*", Tol(RTOL, scale="axis", why="figure coordinate")),
+]
+
+#: In the force figure, the fitted delta_* carries the collapse fit's tolerance: its label
+#: "δ* (fit)" and the measured transitions' lines (orange, dotted: delta_*, delta_** and
+#: delta_*** are drawn alike, so all three get it).
+_FIT_MARK = {"color": "#ff7f0eff", "ls": ":"}
+
+
+def rule(case: str, keys: list) -> object:
+    """The comparison rule of the value at ``keys`` (dict keys from the case's root)."""
+    where = "/".join([case, *keys])
+    for pat, r in RULES:
+        if fnmatch.fnmatchcase(where, pat):
+            return r
+    return Tol(RTOL)
+
+
+_NUM = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?(?![\w.])")
+
+
+def _digits(tok: str) -> tuple[int, float]:
+    """(significant digits, unit of the last printed digit) of a number as printed."""
+    t = tok.lstrip("+-")
+    mant, _, exp = t.lower().partition("e")
+    whole, _, frac = mant.partition(".")
+    sig = len((whole + frac).lstrip("0")) or 1
+    return sig, 10.0 ** ((int(exp) if exp else 0) - len(frac))
+
+
+def _numbers_close(ta: str, tb: str, tol: Tol) -> bool:
+    """Two numbers printed in a text: equal; or, both full precision (>= 15 significant
+    digits, ``repr``), within ``tol``; or, printed to 3-14 significant digits, at most one
+    unit apart in the last printed digit (a value within rounding noise of a rounding boundary
+    prints either way). Integers and numbers of 1-2 digits: only equal."""
+    if ta == tb:
+        return True
+    if not any(c in ta + tb for c in ".eE"):
+        return False
+    (na, ua), (nb, ub) = _digits(ta), _digits(tb)
+    a, b = float(ta), float(tb)
+    if max(na, nb) >= 15:
+        return abs(a - b) <= tol.rtol * max(abs(a), abs(b)) + max(tol.atol, TINY)
+    if max(na, nb) >= 3:
+        return abs(a - b) <= min(ua, ub) * (1 + 1e-9)
+    return False
+
+
+def _text_differs(a: str, b: str, tol: Tol) -> bool:
+    ta, tb = _NUM.split(a), _NUM.split(b)
+    if ta != tb:  # the words (everything but the numbers) differ, or the count of numbers
+        return True
+    return not all(_numbers_close(x, y, tol) for x, y in zip(_NUM.findall(a), _NUM.findall(b)))
+
+
+def _close(a: float, b: float, tol: Tol, floor: float) -> bool:
+    return abs(a - b) <= tol.rtol * max(abs(a), abs(b)) + max(floor, tol.atol, TINY)
+
+
+def _axis_floor(tol: Tol, axes: dict | None, which: str) -> float:
+    if axes is None or axes.get(f"{which}scale") != "linear":
+        return 0.0
+    return tol.rtol * max(abs(v) for v in axes[f"{which}lim"])
+
+
+def _floors(tol: Tol, keys: list, ctx: dict, n: int, rec) -> np.ndarray:
+    """Per-element absolute floors of a value (or the elements of an array) at ``keys``."""
+    f = np.full(n, max(tol.atol, TINY))
+    if tol.scale == "value":
+        sib = ctx.get("sibling")
+        if isinstance(sib, (int, float)) and not isinstance(sib, bool) and math.isfinite(sib):
+            f = np.maximum(f, tol.rtol * abs(sib))
+    elif tol.scale == "norm":
+        vals = [abs(v) for v in rec if isinstance(v, float)]
+        f = np.maximum(f, tol.rtol * max(vals, default=0.0))
+    elif tol.scale == "axis":
+        axes, key = ctx.get("axes"), keys[-1]
+        fx, fy = _axis_floor(tol, axes, "x"), _axis_floor(tol, axes, "y")
+        if key in ("x", "xlim"):
+            f = np.maximum(f, fx)
+        elif key in ("y", "ylim"):
+            f = np.maximum(f, fy)
+        elif key in ("paths", "pos", "verts"):  # (x, y) pairs, flattened
+            f[0::2], f[1::2] = np.maximum(f[0::2], fx), np.maximum(f[1::2], fy)
+    return f
+
+
+def _sibling(keys: list, parent: dict | None):
+    """The value a spread or an uncertainty belongs to: ``x_uncertainty`` -> ``x``; otherwise
+    ``value`` (``window_spread``, ``uncertainty``, ``fit_uncertainty``)."""
+    if not isinstance(parent, dict):
+        return None
+    k = keys[-1]
+    if k.endswith("_uncertainty") and k[: -len("_uncertainty")] in parent:
+        return parent[k[: -len("_uncertainty")]]
+    return parent.get("value")
+
+
+def compare(recorded, current, case: str, limit: int = 10) -> list[str]:
+    """Where ``current`` differs from ``recorded`` (the JSON outputs of ``case``) beyond what
+    the machine may change (the first ``limit`` differences, each a line)."""
+    out: list[str] = []
+    _walk(recorded, current, case, [], "", {}, out, limit)
+    return out
+
+
+def _walk(a, b, case, keys, where, ctx, out, limit):
+    if len(out) >= limit:
+        return
+    r = rule(case, keys)
+    if r == NOISE:
+        if type(a) is not type(b) or (isinstance(a, dict) and sorted(a) != sorted(b)):
+            out.append(f"{where}: recorded {_short(a)}, now {_short(b)} (structure)")
+        return
+    if isinstance(a, dict) and is_array(a):
+        if not is_array(b):
+            out.append(f"{where}: recorded an array, now {_short(b)}")
+        else:
+            _walk_array(a, b, case, keys, where, ctx, r, out)
+        return
+    if isinstance(a, dict) and isinstance(b, dict):
+        if "xscale" in a and "lines" in a:  # a figure's axes: its scales and limits
+            ctx = dict(ctx, axes=a)
+        fit_mark = all(a.get(k) == v for k, v in _FIT_MARK.items()) or \
+            str(a.get("text", "")).startswith("δ* (fit)")
+        if fit_mark:
+            ctx = dict(ctx, fit_mark=True)
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                out.append(f"{where}/{k}: only in {'recorded' if k in a else 'current'}")
+                continue
+            sub = dict(ctx, sibling=_sibling([*keys, k], a))
+            _walk(a[k], b[k], case, [*keys, k], f"{where}/{k}", sub, out, limit)
+        return
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            out.append(f"{where}: recorded {len(a)} items, now {len(b)}")
+            return
+        if r == GRID and a and all(isinstance(v, float) for v in a + b):  # short step points
+            tol = Tol(RTOL_SOLVER, why="geometric model, range of the step points")
+            _floats([a[0], a[-1]], [b[0], b[-1]], case, keys, f"{where} (ends)", {}, tol, out)
+            return
+        if isinstance(r, Tol) and a and all(isinstance(v, float) for v in a + b):
+            _floats(a, b, case, keys, where, ctx, r, out)  # a short array or a pair
+            return
+        for i, (x, y) in enumerate(zip(a, b)):
+            _walk(x, y, case, keys, f"{where}[{i}]", ctx, out, limit)
+        return
+    if isinstance(a, float) and isinstance(b, float) and isinstance(r, Tol):
+        _floats([a], [b], case, keys, where, ctx, r, out)
+        return
+    if isinstance(a, str) and isinstance(b, str) and isinstance(r, Tol):
+        if _text_differs(a, b, _tol(r, ctx)):
+            out.append(f"{where}: recorded {_short(a)}, now {_short(b)}")
+        return
+    # integers, booleans, None, and anything of another type: exactly
+    if type(a) is not type(b) or a != b:
+        out.append(f"{where}: recorded {_short(a)}, now {_short(b)}")
+
+
+def _tol(r: Tol, ctx: dict) -> Tol:
+    if ctx.get("fit_mark"):
+        return Tol(RTOL_LM, r.atol, r.scale, "collapse fit (figure)")
+    return r
+
+
+def _floats(a: list, b: list, case, keys, where, ctx, r, out, floors=None):
+    tol = _tol(r, ctx)
+    f = _floors(tol, keys, ctx, len(a), a) if floors is None else floors
+    for i, (x, y) in enumerate(zip(a, b)):
+        if not _close(x, y, tol, f[i]):
+            lim = tol.rtol * max(abs(x), abs(y)) + max(f[i], tol.atol, TINY)
+            idx = f"[{i}]" if len(a) > 1 else ""
+            out.append(f"{where}{idx}: recorded {x!r}, now {y!r} (|diff| {abs(x - y):.3g} > "
+                       f"{lim:.3g}: rtol {tol.rtol:g}{', ' + tol.why if tol.why else ''})")
+            return
+
+
+def _walk_array(a: dict, b: dict, case, keys, where, ctx, r, out):
+    """An array as :func:`_array` writes it: shape, dtype, sampled indices and the count of
+    finite values exactly; integer and boolean values exactly; float values and summaries
+    within the rule's tolerance (a sum within the sum of its elements' tolerances)."""
+    if r == GRID:  # step points: only the range they cover
+        if len(a["shape"]) != len(b["shape"]):
+            out.append(f"{where}: recorded shape {a['shape']}, now {b['shape']}")
+            return
+        ends = ("min", "max") if "index" in a else ()
+        pa = [a[k] for k in ends] or [a["values"][0], a["values"][-1]]
+        pb = [b.get(k) for k in ends] or [b["values"][0], b["values"][-1]]
+        if not all(isinstance(v, float) for v in pa + pb):
+            if pa != pb:
+                out.append(f"{where}: recorded range {pa}, now {pb}")
+            return
+        tol = Tol(RTOL_SOLVER, why="geometric model, range of the step points")
+        _floats(pa, pb, case, keys, f"{where} (min, max)", {}, tol, out)
+        return
+    for k in ("shape", "dtype", "index", "n_finite"):
+        if a.get(k) != b.get(k):
+            out.append(f"{where}/{k}: recorded {_short(a.get(k))}, now {_short(b.get(k))}")
+            return
+    va, vb = a["values"], b["values"]
+    if a["dtype"][0] != "f" or not isinstance(r, Tol):  # integers, booleans: exactly
+        if va != vb:
+            out.append(f"{where}: values differ (integers: exactly)")
+        return
+    tol = _tol(r, ctx)
+    n = int(np.prod(a["shape"]))
+    sampled = "index" in a
+    # per-element floors over the whole array ("norm": from its largest magnitude)
+    scale = [a["min"], a["max"]] if sampled else va
+    floors = _floors(tol, keys, ctx, n, [v for v in scale if isinstance(v, float)])
+    idx = a["index"] if sampled else range(n)
+    for i, x, y in zip(idx, va, vb):
+        if isinstance(x, float) and isinstance(y, float):
+            if not _close(x, y, tol, floors[i]):
+                _floats([x], [y], case, keys, f"{where}[{i}]", ctx, r, out, floors=[floors[i]])
+                return
+        elif x != y:  # "nan", "inf" against a number or another non-finite value
+            out.append(f"{where}[{i}]: recorded {x!r}, now {y!r}")
+            return
+    if not sampled:
+        return
+    fsum = float(floors.sum())
+    # |error of a sum| <= sum of the elements' errors <= rtol sum|x| + sum of the floors
+    checks = [("min", float(floors.max())), ("max", float(floors.max())),
+              ("sum", tol.rtol * (a["abs_sum"] or 0.0) + fsum), ("abs_sum", fsum)]
+    for k, fl in checks:
+        x, y = a[k], b[k]
+        if isinstance(x, float) and isinstance(y, float):
+            if not _close(x, y, tol, fl):
+                _floats([x], [y], case, keys, f"{where}/{k}", ctx, r, out, floors=[fl])
+                return
+        elif x != y:
+            out.append(f"{where}/{k}: recorded {x!r}, now {y!r}")
+            return
+
+
+def _short(x) -> str:
+    return repr(str(x)[:200]) if not isinstance(x, (int, float, bool, type(None))) else repr(x)
+
+
+def compare_case(golden: dict, current: dict, case: str, limit: int = 10) -> list[str]:
+    """:func:`compare` of one case against its record, or against any of its records on the
+    other side of a knife edge (:data:`KNIFE_EDGES`); the differences to the main record when
+    none matches."""
+    diff = compare(golden[case], current[case], case, limit)
+    for k in golden:
+        if diff and k.startswith(case + ALT):
+            if not compare(golden[k], current[case], case, limit):
+                return []
+    return diff
 
 
 if __name__ == "__main__":
