@@ -52,7 +52,9 @@ def test_a_changed_inline_helper_never_runs_stale(tmp_path):
     original = stretch.read_text()
     old = "return k - k * r0 * inv_r, 0.5 * k * dr * dr"
     assert old in original
-    # the bond of length 1.5 with k = 2, r0 = 1: U = k/2 (0.5)^2 = 0.25
+    # the bond of length 1.5 with k = 2, r0 = 1: U = k/2 (0.5)^2 = 0.25, exactly on any IEEE
+    # machine (r^2 = 2.25, sqrt exact, 2.25 * (1/1.5) rounds to 1.5; bond_kernel has
+    # fastmath=False: no contraction), so == is no processor assumption
     for keyed in (True, False):
         stretch.write_text(original)
         cache = tmp_path / f"cache-{keyed}"

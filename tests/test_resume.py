@@ -1,5 +1,9 @@
 """Kill a run with SIGKILL, check what it left, resume it: the result must be the
-uninterrupted run's, bit for bit (force.csv bytes, every trajectory array)."""
+uninterrupted run's, bit for bit (force.csv bytes, every trajectory array).
+
+Bitwise is right here and only here: both runs are this interpreter's subprocesses on this
+machine, with the same build and numba cache, so any difference is the code's (tests that
+compare with outputs recorded elsewhere use tolerances: tests/refactor_golden.py)."""
 from __future__ import annotations
 
 import os

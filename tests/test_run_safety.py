@@ -54,7 +54,8 @@ def done(tmp_path_factory):
 @posix
 def test_a_live_run_directory_is_refused_and_the_live_run_is_untouched(tmp_path):
     """While a run writes DIR, a second run, --overwrite and --resume into DIR exit 2 naming
-    the owner; the live run then finishes with the result an undisturbed run gives."""
+    the owner; the live run then finishes with the result an undisturbed run gives (bit for
+    bit: both are subprocesses on this machine, one build)."""
     d = tiny_config(n_depths=24, protocol={"relax_ftol": 1e-4})
     cfg = write_config(tmp_path / "c.toml", d)
     ref, out = tmp_path / "ref", tmp_path / "out"
