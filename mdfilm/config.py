@@ -220,6 +220,10 @@ class Domain:
     edge_band: float | str = AUTO  #: graded: width inside the film edge kept at one size [m]
 
 
+#: ``[domain]`` keys that only a graded mesh reads (``mesh`` itself included)
+GRADED_ONLY_KEYS = ("mesh", "min_spacing", "film_spacing", "grading", "edge_band")
+
+
 @dataclass(frozen=True)
 class IndenterCfg:
     """``[indenter]``: radius and depth in m; stiffness reduced (gamma/a) or ``"auto"``."""
@@ -653,6 +657,16 @@ class Config:
         ``parse_config(cfg.to_dict()) == cfg``.
         """
         return {t: dataclasses.asdict(getattr(self, t)) for t in TABLES}
+
+    def identity(self) -> dict[str, dict[str, Any]]:
+        """:meth:`to_dict` less the keys that cannot change this config's run: on the uniform
+        lattice, the graded mesh's own ``[domain]`` keys (so a lattice scene's identity, e.g.
+        a sweep's config hash, is what it was before the mesh layer)."""
+        d = self.to_dict()
+        if self.domain.mesh == "lattice":
+            for k in GRADED_ONLY_KEYS:
+                d["domain"].pop(k, None)
+        return d
 
     def to_toml(self) -> str:
         """:meth:`to_dict` as TOML text (loads back with :func:`load_config`)."""

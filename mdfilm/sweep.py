@@ -133,7 +133,7 @@ class SceneSpec:
 
     @property
     def config_hash(self) -> str:
-        return hashlib.sha256(json.dumps(self.config.to_dict(), sort_keys=True,
+        return hashlib.sha256(json.dumps(self.config.identity(), sort_keys=True,
                                          default=str).encode()).hexdigest()[:16]
 
 
