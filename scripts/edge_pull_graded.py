@@ -27,7 +27,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from mdfilm.analysis.model_limits import edge_pull, edge_pull_annulus  # noqa: E402
+from mdfilm.analysis.model_limits import (edge_pull, edge_pull_annulus,  # noqa: E402
+                                          perimeter_chord_share)
 from mdfilm.mesh import Mesh  # noqa: E402
 from mdfilm.meshing import graded_periodic_mesh, sheet_mask  # noqa: E402
 
@@ -52,17 +53,8 @@ def graded(half_width: float, refine: float = 1.0) -> Mesh:
 
 
 def chord_term(mesh: Mesh) -> float:
-    """C = sum over the film edge's chords of (cot theta / 4) |e|^2 (theta opposite the chord in
-    its liquid triangle): the liquid-side shares the springs leave out (sheet bonds)."""
-    liq = ~mesh.triangle_is_sheet
-    tri, cot = mesh.triangles[liq], mesh.triangle_cot[liq]
-    two = mesh.is_sheet[tri].sum(axis=1) == 2
-    tri, cot = tri[two], cot[two]
-    q = np.argmin(mesh.is_sheet[tri], axis=1)
-    rows = np.arange(len(tri))
-    e = mesh.positions[tri[rows, (q + 2) % 3], :2] - mesh.positions[tri[rows, (q + 1) % 3], :2]
-    e -= mesh.box * np.round(e / mesh.box)
-    return float(np.sum(cot[rows, q] / 4.0 * (e * e).sum(axis=1)))
+    """The liquid-side shares the springs leave out (:func:`perimeter_chord_share`)."""
+    return perimeter_chord_share(mesh)
 
 
 def over_formula(p) -> np.ndarray:

@@ -17,7 +17,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from mdfilm.analysis.model_limits import edge_pull, edge_pull_annulus
+from mdfilm.analysis.model_limits import edge_pull, edge_pull_annulus, perimeter_chord_share
 from mdfilm.lattice import lattice_for_domain
 from mdfilm.mesh import Mesh
 from mdfilm.meshing import graded_periodic_mesh, sheet_mask
@@ -44,18 +44,8 @@ def graded(half_width: float, refine: float = 1.0) -> Mesh:
 
 
 def chord_term(mesh: Mesh) -> float:
-    """C = sum over the film edge's chords of (cot theta / 4) |e|^2, theta the angle opposite
-    the chord in its liquid triangle (the triangles with exactly two sheet vertices)."""
-    liq = ~mesh.triangle_is_sheet
-    tri, cot = mesh.triangles[liq], mesh.triangle_cot[liq]
-    two = mesh.is_sheet[tri].sum(axis=1) == 2
-    tri, cot = tri[two], cot[two]
-    q = np.argmin(mesh.is_sheet[tri], axis=1)  # the liquid vertex
-    rows = np.arange(len(tri))
-    i, j = tri[rows, (q + 1) % 3], tri[rows, (q + 2) % 3]
-    e = mesh.positions[j, :2] - mesh.positions[i, :2]
-    e -= mesh.box * np.round(e / mesh.box)
-    return float(np.sum(cot[rows, q] / 4.0 * (e * e).sum(axis=1)))
+    """The liquid-side shares the springs leave out (:func:`perimeter_chord_share`)."""
+    return perimeter_chord_share(mesh)
 
 
 @pytest.fixture(scope="module")

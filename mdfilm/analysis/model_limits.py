@@ -253,3 +253,21 @@ def _area_pull(mesh, start, x, free, sheet, centre, R, regularization, weighting
                            f"{fmax:.2e} ({res.message})")
     X0 = np.asarray(mesh.positions, float)[sheet, :2] - centre
     return float(np.sum(fbuf[0, sheet, :2] * X0)) / R
+
+
+def perimeter_chord_share(mesh) -> float:
+    """``C = sum (cot theta / 4) |e|^2`` over the film edge's chords (``a^2``), ``theta`` the
+    reference angle opposite each chord in its liquid triangle (the triangles with exactly two
+    sheet vertices): the liquid-side shares of the cotangent Dirichlet energy that the springs
+    leave out, the chords being sheet bonds. The springs' unretracted pull is
+    ``2 pi gamma R + 2 gamma C / R`` (docs/VALIDATION.md, "Edge pull on graded meshes")."""
+    liq = ~mesh.triangle_is_sheet
+    tri, cot = mesh.triangles[liq], mesh.triangle_cot[liq]
+    two = mesh.is_sheet[tri].sum(axis=1) == 2
+    tri, cot = tri[two], cot[two]
+    q = np.argmin(mesh.is_sheet[tri], axis=1)  # the liquid vertex
+    rows = np.arange(len(tri))
+    i, j = tri[rows, (q + 1) % 3], tri[rows, (q + 2) % 3]
+    e = mesh.positions[j, :2] - mesh.positions[i, :2]
+    e -= mesh.box * np.round(e / mesh.box)
+    return float(np.sum(cot[rows, q] / 4.0 * (e * e).sum(axis=1)))
