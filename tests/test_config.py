@@ -559,7 +559,14 @@ def test_examples_load(path):
     text = path.read_text()
     assert text.startswith("#")
     assert "# wall time:" in text
-    assert abs(cfg.capillary_length / cfg.domain.spacing - 4.0) < 0.05
+    if cfg.domain.mesh == "graded":
+        # the film's elements resolve l_c at least as the lattice examples do (l_c/a = 4);
+        # the bath's far field may be coarser
+        from mdfilm.mesh import graded_sizes
+
+        assert cfg.capillary_length / graded_sizes(cfg)["film_spacing"] >= 4.0 - 0.05
+    else:
+        assert abs(cfg.capillary_length / cfg.domain.spacing - 4.0) < 0.05
     assert cfg.n_particles < 100_000
 
 
