@@ -105,3 +105,13 @@ def test_a_graded_run_balances_the_probe_force_and_grows_with_depth(tmp_path):
         assert r.converged
         # the relaxation's own Archimedes test, at the config's tolerance
         assert r.archimedes <= cfg.protocol.archimedes_tol
+
+
+def test_a_graded_mesh_over_the_memory_budget_names_the_graded_keys():
+    from mdfilm.io.resources import MemoryLimit, budget_problem
+
+    limit = MemoryLimit(1e6, {"test limit": 1e6})
+    msg = budget_problem(1_000_000, 10, None, limit)
+    assert msg is not None and "\n" not in msg
+    assert msg.startswith("domain.min_spacing / domain.spacing"), msg
+    assert budget_problem(10, 10, None, MemoryLimit(1e12, {"big": 1e12})) is None
