@@ -62,7 +62,7 @@ __all__ = [
     "parse_config",
 ]
 
-from .units import SQRT3  # noqa: E402  (one definition, in units)
+from .units import SQRT3, film_moduli  # noqa: E402  (one definition each, in units)
 
 AUTO = "auto"
 """Sentinel value of the keys whose value the scene chooses (and logs)."""
@@ -684,14 +684,15 @@ class Config:
     # -- derived numbers (SI unless said otherwise) ---------------------------------------
     @property
     def stretching_modulus(self) -> float:
-        """Y = E t [N/m]."""
-        return self.film.youngs_modulus * self.film.thickness
+        """Y = E t [N/m] (:func:`mdfilm.units.film_moduli`)."""
+        f = self.film
+        return film_moduli(f.youngs_modulus, f.thickness, f.poisson_ratio)[0]
 
     @property
     def bending_modulus(self) -> float:
-        """B = E t^3 / (12 (1 - nu^2)) [J]."""
+        """B = E t^3 / (12 (1 - nu^2)) [J] (:func:`mdfilm.units.film_moduli`)."""
         f = self.film
-        return f.youngs_modulus * f.thickness**3 / (12.0 * (1.0 - f.poisson_ratio**2))
+        return film_moduli(f.youngs_modulus, f.thickness, f.poisson_ratio)[1]
 
     @property
     def capillary_length(self) -> float:
@@ -736,7 +737,7 @@ class Config:
     def omega_max(self) -> float:
         """Upper estimate of the highest angular frequency [1/tau] of the interaction terms.
 
-        The terms' own bounds (:meth:`mdfilm.forces.base.Term.omega2_of`, the ones
+        The terms' own bounds (:meth:`mdfilm.forces.base.Term.omega2_enabled`, the ones
         :meth:`mdfilm.system.System.omega_max` sums) for every internal term the config does
         not switch off, from the reduced numbers of the scene (no lattice is built), over the
         mass. External fields (the indenter, gravity) are not included: the scene adds them
@@ -747,13 +748,13 @@ class Config:
         from .scene import SceneParameters
 
         p = SceneParameters.from_config(self)
-        w2 = sum(cls.omega2_of(p) for cls in TERMS.values() if cls.internal)
+        w2 = sum(cls.omega2_enabled(p) for cls in TERMS.values() if cls.internal)
         return math.sqrt(w2 / self.integrator.mass)
 
     @property
     def auto_dt(self) -> float:
         """``dt_safety / omega_max`` [tau]: the step used when ``integrator.dt = "auto"``."""
-        return self.integrator.dt_safety / self.omega_max
+        return time_step(dataclasses.replace(self.integrator, dt=AUTO), self.omega_max)[0]
 
     @property
     def units(self):
@@ -1045,6 +1046,32 @@ def _check_graded(cfg: Config) -> None:
                   "domain.film_spacing or domain.min_spacing, or raise domain.grading")
 
 
+def time_step(integrator: Integrator, omega_max: float, source=None
+              ) -> tuple[float, float, str | None]:
+    """(dt, dt_limit, warning) of ``integrator`` for terms whose frequencies ``omega_max``
+    [1/tau] bounds: the step used (``dt_safety / omega_max`` for ``dt = "auto"``), velocity
+    Verlet's stability limit ``2/omega_max`` and, for an explicit step at or above it with
+    ``allow_unstable_dt``, the warning to log (else None). Without ``allow_unstable_dt`` such a
+    step is a :class:`ConfigError`. The one time-step check: the config's (internal terms, from
+    the config's numbers) and the simulation's (every active term, once built)."""
+    limit = 2.0 / omega_max
+    if integrator.dt == AUTO:
+        return integrator.dt_safety / omega_max, limit, None
+    dt = float(integrator.dt)
+    if omega_max * dt < 2.0:
+        return dt, limit, None
+    if not integrator.allow_unstable_dt:
+        raise ConfigError("integrator.dt", integrator.dt,
+                          f"a time step below the stability limit 2/omega_max = {limit:.4g} "
+                          f"tau (velocity Verlet's; omega_max = {omega_max:.4g}, omega_max "
+                          f"dt = {omega_max * dt:.3g})",
+                          hint='use dt = "auto" or set integrator.allow_unstable_dt = true to '
+                               "run anyway", source=source)
+    return dt, limit, (f"warning: integrator.dt = {dt:.4g} tau: omega_max dt = "
+                       f"{omega_max * dt:.3g} >= 2, beyond velocity Verlet's stability limit "
+                       f"{limit:.4g} tau (allowed by integrator.allow_unstable_dt)")
+
+
 def _check_depths_and_dt(cfg: Config) -> None:
     """The indenter, the depth range and the time step."""
     err, d, ind, pr, ig = _err(cfg), cfg.domain, cfg.indenter, cfg.protocol, cfg.integrator
@@ -1060,11 +1087,8 @@ def _check_depths_and_dt(cfg: Config) -> None:
                   f"less than indenter.depth = {_mm(ind.depth)}",
                   "depths are recorded from protocol.min_depth to indenter.depth")
     # the time step (beyond the limit with allow_unstable_dt: a warning, _warn_resolution)
-    if ig.dt != AUTO and cfg.omega_max * ig.dt >= 2.0 and not ig.allow_unstable_dt:
-        raise err("integrator.dt", ig.dt,
-                  f"less than 2/omega_max = {2.0 / cfg.omega_max:.4g} tau (velocity Verlet's "
-                  f"stability limit; omega_max dt = {cfg.omega_max * ig.dt:.3g})",
-                  "set integrator.allow_unstable_dt = true to run anyway")
+    if ig.dt != AUTO:
+        time_step(ig, cfg.omega_max, cfg.source)
 
 
 def _warn_resolution(cfg: Config, warn: list[str]) -> None:
@@ -1078,10 +1102,9 @@ def _warn_resolution(cfg: Config, warn: list[str]) -> None:
         h = graded_sizes(cfg)
         a, a_key = h["film_spacing"], "domain.film_spacing"
         a_probe, probe_key = h["min_spacing"], "domain.min_spacing"
-    if ig.dt != AUTO and cfg.omega_max * ig.dt >= 2.0:
-        warn.append(f"integrator.dt = {ig.dt:.4g}: omega_max dt = {cfg.omega_max * ig.dt:.3g} "
-                    ">= 2, beyond velocity Verlet's stability limit (allowed by "
-                    "integrator.allow_unstable_dt)")
+    dt_warning = time_step(ig, cfg.omega_max)[2] if ig.dt != AUTO else None
+    if dt_warning:
+        warn.append(dt_warning.removeprefix("warning: "))
     if lc / a < 4.0:
         warn.append(f"{a_key} = {_mm(a)}: l_c/a = {lc / a:.3g} < 4, the capillary "
                     f"length (l_c = {_mm(lc)}) is coarsely resolved")

@@ -182,7 +182,7 @@ def build_model(config, positions=None) -> LammpsModel:
 
     coeffs = {name: part.coeffs for name, part in parts.items()}
     # time step as mdfilm chooses it: omega_max from the terms' own bounds, as System does
-    w = math.sqrt(sum(TERMS[name].omega2_of(scene) for name in terms) / ig.mass)
+    w = math.sqrt(sum(TERMS[name].omega2_enabled(scene) for name in terms) / ig.mass)
     dt, _ = scene.time_step(w)
     load = scene.depth_schedule()
     protocol = {

@@ -27,18 +27,8 @@ actual energy decrease is at least a fraction of the predicted one.
   ``rebuild_every`` trial steps (``reuse_precond``: kept across depths instead). The
   trust-region norm ``W`` is ``M`` (``tr_norm = "M"``) or the preconditioner's own
   (``"cg"``, carried by the CG recurrences: no matrix products).
-* Not default, measured (issue #13): ``reuse_precond`` with ``rebuild_every = 20`` cut the
-  builds 5x on the quickstart (109 -> 21) for ~15 % more V-cycles, and ``tr_norm = "cg"`` /
-  ``max_coarse = 2500`` save the M products / a few CG iterations; but on the tiny test
-  film's folded last depth each moved Newton to another fold state, 0.56-0.97 % from FIRE's
-  force (the defaults: 0.28 %), past the 0.5 % the issue requires.
-
-Wall time (issue #13, measured with ``scripts/newton_profile.py``): at ~5e3 particles a force
-evaluation costs ~0.2 ms, a V-cycle ~30-40 of them and a build ~600; the V-cycles are more
-than half of the solver's time, the builds a quarter, the force evaluations under 10 %. So
-``"jacobi"`` (2-4x the evaluations of ``"amg"``, each CG iteration ~1 evaluation) is the
-faster of the two on films up to ~5e3 particles (quickstart: 14 s against FIRE's 20 s and
-AMG's 41 s); from ~1e4 on neither beats FIRE (docs/PERFORMANCE.md).
+* ``reuse_precond``, ``tr_norm = "cg"`` and ``max_coarse`` are options, off by default
+  (why, and the solvers' costs: docs/PERFORMANCE.md, "History of the code's choices").
 
 Convergence is judged exactly as FIRE judges it: the largest per-particle force below
 ``ftol`` and the protocol's ``extra_stop`` (the Archimedes residual). ``n_iter`` of the
@@ -52,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from .forces import bath_stiffness
 from .precondition import StiffPreconditioner
 from .protocols import FireRelax
 
@@ -143,10 +134,7 @@ class NewtonTR:
         self.max_evals = int(max_evals)
         self.extra_stop = extra_stop
         self.max_move = float(max_move)
-        k_liq = 1.0 / np.sqrt(3.0)
-        for t in system.terms:
-            if t.name == "liquid_springs":
-                k_liq = t.k
+        k_liq = bath_stiffness(system.terms)
         # the shift keeps M definite (the free in-plane translations of a periodic bath);
         # small against every stiffness the film has, so low modes stay well preconditioned
         shift = 1e-2 * k_liq if shift is None else float(shift)
@@ -284,8 +272,8 @@ class NewtonTR:
         self._pc0 = (self.pc.n_builds, self.pc.t_builds)  # this call's builds: the difference
         try:
             with threadpool_limits(1, "blas"):
-                # BLAS threads spinning against numba's on a shared machine made the vector
-                # operations of the AMG cycle 5x slower (measured); they are tiny here anyway
+                # one BLAS thread: the vector operations are tiny, and BLAS threads would
+                # compete with numba's
                 return self._minimize(self.pos, self.f)
         finally:
             self.max_evals = saved_max
@@ -329,8 +317,8 @@ class NewtonTR:
 
     def _initial_radius(self, g: np.ndarray) -> None:
         """Each depth starts from a new predicted state: the radius left by the last depth's
-        end game is far too small for it (measured: ~10 doublings lost). Twice the M-norm of
-        the preconditioned gradient step (~ the Newton step)."""
+        end game is far too small for it. Twice the M-norm of the preconditioned gradient
+        step (~ the Newton step)."""
         y = self._precond(g)
         self.delta = 2.0 * np.sqrt(max(float(g @ y), 1e-300))
 

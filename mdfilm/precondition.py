@@ -25,7 +25,6 @@ from contextlib import contextmanager
 import numba as nb
 import numpy as np
 
-from .forces._kernels import SQRT3
 
 
 @nb.njit(cache=True)
@@ -97,8 +96,9 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     """
     pos = system.pos if pos is None else pos
     H = diagonal_blocks(system, pos)
-    # gamma / sqrt(3), gamma = 1 in reduced units
-    k_liquid = system.term("liquid_springs").k if system.has("liquid_springs") else 1.0 / SQRT3
+    from .forces import bath_stiffness
+
+    k_liquid = bath_stiffness(system.terms)
     lam = 6.0 * k_liquid / 20.0 if regularisation is None else float(regularisation)
     _invert(H, lam)
     return H
@@ -108,9 +108,8 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
 def _seeded_global_rng(seed: int):
     """NumPy's global random state seeded for the block, then restored. pyamg starts its
     spectral-radius estimates (the smoother's and the prolongation smoother's weights) from
-    ``np.random.rand``: unseeded, two builds on the same matrix differed by 5e-5 and the
-    Newton solver's runs were not reproducible (the same film ended 0.3 % apart at one
-    depth; measured, issue #13). The caller's random stream is left as it was."""
+    ``np.random.rand``: unseeded, two builds on the same matrix differ and the Newton
+    solver's runs are not reproducible. The caller's random stream is left as it was."""
     state = np.random.get_state()
     np.random.seed(seed)
     try:
@@ -126,8 +125,6 @@ class StiffPreconditioner:
     ``kind = "amg"``: one V-cycle of ``pyamg`` smoothed aggregation with the rigid modes as
     near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``.
     ``M`` can also define the trust-region norm (:meth:`mnorm2`), so the two change together.
-    (``"ilu"`` at ``drop_tol = 1e-4``: CG on the quickstart's M did not converge in 5000
-    iterations, measured; AMG took 9-14.)
 
     :meth:`build` at positions ``x`` ((N, 3), a); :attr:`stale` once ``rebuild_every`` trial
     steps were taken with it (the caller counts them in :attr:`age`). ``n_builds`` and
@@ -191,8 +188,7 @@ class StiffPreconditioner:
         if self.kind == "amg":
             import pyamg
 
-            # coarse solve by sparse LU: the default dense pseudo-inverse of a ~1000-dof
-            # coarse level took 0.6 s per build (measured), 40x a whole V-cycle
+            # coarse solve by sparse LU (the default dense pseudo-inverse is far slower)
             with _seeded_global_rng(0):
                 ml = pyamg.smoothed_aggregation_solver(M, B=rigid_modes(x),
                                                        symmetry="symmetric",

@@ -2,7 +2,7 @@
 next. :class:`~mdfilm.simulation.Simulation` keeps the schedule, the guards and the records;
 a protocol only advances.
 
-One interface (:class:`Protocol`): ``start()`` before the first ``advance`` of a run call,
+One interface (:class:`ProbeProtocol`): ``start()`` before the first ``advance`` of a run call,
 ``advance(target) -> Record`` (move the probe to the target depth, return the record there),
 and the restart state ``state() -> dict`` / ``restore(dict)`` (what a checkpoint needs to
 continue it bit for bit, beyond the simulation's own positions and counters).
@@ -72,7 +72,7 @@ class RelaxResult:
     converged: bool
 
 
-class Protocol:
+class ProbeProtocol:
     """Drives the probe of a :class:`~mdfilm.simulation.Simulation` (``sim``) between depths."""
 
     def __init__(self, sim):
@@ -168,7 +168,7 @@ class FireRelax:
 
 
 # ---------------------------------------------------------------------------------- quasi-static
-class QuasiStatic(Protocol):
+class QuasiStatic(ProbeProtocol):
     """At each depth, relax to equilibrium, warm-started by a secant predictor.
 
     ``relax``: the relaxation strategy's class (``cls(sim)`` has ``relax(depth, prediction,
@@ -193,9 +193,7 @@ class QuasiStatic(Protocol):
         at most :data:`MAX_MOVE` probe radii; a longer one is split into unrecorded
         intermediate relaxations. Every move, intermediate ones included, is halved until its
         predicted state has no particle deeper than :data:`MAX_PENETRATION` inside the sphere
-        (before, the intermediate moves were not checked: the first move from the flat film,
-        which has no predictor, put the sphere 6.7 a into a 10^5-particle film, l_c/a = 13.4,
-        and FIRE blew up; measured, issue #13)."""
+        (the first move from the flat film has no predictor)."""
         ind = self.sim.indenter
         n_iter = 0
         max_move = MAX_MOVE * ind.radius
@@ -245,14 +243,8 @@ class QuasiStatic(Protocol):
         # extrapolate no further than the last step: the response is nonlinear (a tent,
         # wrinkles), and a long linear extrapolation lands far from the new equilibrium
         pred = system.pos + rate * float(np.clip(step, -abs(last), abs(last)))
-        if system.has("contact"):
-            # folds: extrapolating two layers of a fold can carry them through each other, and
-            # the contact repulsion K sin(pi r / r_c) vanishes at r = 0, so a pair predicted
-            # closer than r_c / 2 may never be pushed back. Then start from the last state.
-            rc = system.term("contact").cutoff
-            d_pred = sim.closest_sheet_pair(pred)
-            if d_pred < 0.5 * rc and d_pred < sim.closest_sheet_pair(system.pos):
-                return system.pos.copy()
+        if not all(t.accepts_prediction(pred, system.pos) for t in system.terms):
+            return system.pos.copy()  # a term refuses it (a fold's layers): the last state
         return pred
 
     def _relax_to(self, depth: float, pred: np.ndarray, n_before: int = 0,
@@ -299,7 +291,7 @@ class QuasiStatic(Protocol):
 
 
 # ---------------------------------------------------------------------------------- dynamics
-class Dynamic(Protocol):
+class Dynamic(ProbeProtocol):
     """Damped Langevin dynamics, the probe moving at ``speed`` from the last turning point
     (``turn = (step, depth, sign)``: down while loading, up while unloading)."""
 

@@ -83,23 +83,24 @@ def uniform_pm(key, counter):
 
 
 @nb.njit(cache=True)
+def _step_deviates(seed, step, n, gaussian):
+    """``(n,)`` array of one step's deviates ``normal`` (``gaussian``) or ``uniform_pm`` of
+    ``(step_key(seed, step), 0..n-1)``."""
+    key = step_key(seed, step)
+    out = np.empty(n)
+    for c in range(n):
+        out[c] = normal(key, c) if gaussian else uniform_pm(key, c)
+    return out
+
+
 def normals(seed, step, n):
     """``(n,)`` array of the deviates ``normal(step_key(seed, step), 0..n-1)`` (for tests)."""
-    key = step_key(seed, step)
-    out = np.empty(n)
-    for c in range(n):
-        out[c] = normal(key, c)
-    return out
+    return _step_deviates(seed, step, n, True)
 
 
-@nb.njit(cache=True)
 def uniforms_pm(seed, step, n):
     """``(n,)`` array of the deviates ``uniform_pm(step_key(seed, step), 0..n-1)`` (tests)."""
-    key = step_key(seed, step)
-    out = np.empty(n)
-    for c in range(n):
-        out[c] = uniform_pm(key, c)
-    return out
+    return _step_deviates(seed, step, n, False)
 
 
 def deviates(kind: str, seed: int, step: int, n: int) -> np.ndarray:

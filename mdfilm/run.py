@@ -58,7 +58,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import __version__
-from .config import AUTO, Config, ConfigError, load_config, parse_config
+from .config import Config, ConfigError, load_config, parse_config
 from .io import runfiles as rf
 from .io.checkpoint import Checkpoint, read_checkpoint, write_checkpoint, write_diagnostic
 from .io.h5md import TrajectoryWriter, count_rows, read_trajectory
@@ -202,16 +202,7 @@ def _result_from_columns(cols: dict, *, final_positions, sheet, out_dir, wall_ti
 
 
 def _rows_to_columns(rows: list[dict], columns: list[str]) -> dict:
-    out = {}
-    for c in columns:
-        vals = [r[c] for r in rows]
-        if c == "phase":
-            out[c] = np.array(vals, dtype=str)
-        elif c in ("step", "converged", "n_iter"):
-            out[c] = np.array(vals, dtype=np.int64)
-        else:
-            out[c] = np.array(vals, dtype=np.float64)
-    return out
+    return {c: rf.column_array(c, [r[c] for r in rows]) for c in columns}
 
 
 def load_result(out_dir, partial: bool = False) -> RunResult:
@@ -261,10 +252,6 @@ def frame_due(k: int, n_total: int, every: int) -> bool:
     """Is record ``k`` (0-based) of ``n_total`` a trajectory frame? Every ``every``-th record
     from the first, and always the last."""
     return k % every == 0 or k == n_total - 1
-
-
-def frames_for(n_records: int, n_total: int, every: int) -> int:
-    return sum(1 for k in range(n_records) if frame_due(k, n_total, every))
 
 
 def _flatten(d: dict) -> dict:
@@ -622,16 +609,6 @@ class _RunSetup:
                                 f"{ck.n_records}", "--resume")
         return src
 
-    def _check_dt(self, sim) -> None:
-        ig = self.cfg.integrator
-        if ig.dt != AUTO and sim.dt >= sim.dt_limit and not ig.allow_unstable_dt:
-            raise ConfigError("integrator.dt", ig.dt,
-                              f"a time step below the stability limit 2/omega_max = "
-                              f"{sim.dt_limit:.4g} tau of this scene (omega_max dt = "
-                              f"{2.0 * sim.dt / sim.dt_limit:.3g})",
-                              hint='use dt = "auto" or set integrator.allow_unstable_dt = true',
-                              source=self.cfg.source)
-
     def _build(self, ck: Checkpoint | None):
         """The scene, the system and the simulation (the first allocations)."""
         from .scene import Scene
@@ -647,7 +624,6 @@ class _RunSetup:
         system = scene.build_system(threads=threads or None)
         # the Simulation refuses an explicit dt above this scene's stability limit (ConfigError)
         sim = Simulation(scene, system=system, log=self._sim_log)
-        self._check_dt(sim)
         self.scene, self.sim = scene, sim
 
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .forces import TERMS
+from .config import time_step
+from .forces import TERMS, gravity_of
 from .forces.base import Decision  # noqa: F401  (re-exported: the scene's decisions)
 from .forces.contact import CONTACT_DEPTH  # noqa: F401  (re-exported)
 from .forces.gravity_linear import AIRY_SLOPE, TILT_SLOPE  # noqa: F401  (re-exported)
@@ -140,10 +141,8 @@ class Scene(SceneParameters):
 
     @property
     def gravity_term(self) -> str | None:
-        for name in ("tilted_gravity", "gravity_linear"):
-            if self.decisions[name].on:
-                return name
-        return None
+        cls = gravity_of(TERMS[name] for name in self.active)
+        return None if cls is None else cls.name
 
     def build_terms(self) -> list:
         return [TERMS[name].build(self) for name in self.active]
@@ -163,11 +162,8 @@ class Scene(SceneParameters):
     def time_step(self, omega_max: float) -> tuple[float, float]:
         """(dt, dt_limit) for a system whose terms bound its frequencies by ``omega_max``
         (:meth:`System.omega_max`): the step used and the stability limit ``2/omega_max``."""
-        limit = 2.0 / omega_max
-        dt_cfg = self.config.integrator.dt
-        if dt_cfg == "auto":
-            return self.config.integrator.dt_safety / omega_max, limit
-        return float(dt_cfg), limit
+        dt, limit, _ = time_step(self.config.integrator, omega_max, self.config.source)
+        return dt, limit
 
     def gravity_frequency(self) -> float:
         """omega of a particle on its gravity spring, ``sqrt(sqrt(3)/2 rho g)`` (reduced): the

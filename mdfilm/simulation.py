@@ -26,17 +26,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .forces import probe_of
 from .forces._kernels import SQRT3
 from .integrate import Langevin
-from .neighbors import build_pairs
 from .protocols import (GUARD_EVERY, MAX_MOVE, MAX_PENETRATION, Dynamic,  # noqa: F401
                         FireRelax, QuasiStatic, Record)
 from .scene import Scene
 from .system import System
-
-#: A record with two non-bonded sheet particles closer than this fraction of the contact
-#: cut-off stops the run (self-penetration); below half the cut-off it is warned about.
-SELF_CONTACT_STOP = 0.25
 
 # Guards (docs/STABILITY.md): checked every GUARD_EVERY force evaluations / steps.
 #: Largest displacement of any particle in one step or relaxation iteration (units of a).
@@ -58,35 +54,16 @@ class StopRun(Exception):
         return self.message
 
 
-def closest_sheet_pair(nl, pos: np.ndarray) -> float:
-    """Distance of the closest non-bonded pair of sheet particles of the contact term's
-    neighbour list ``nl`` within its cut-off (a); inf when there is none."""
-    pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
-    if len(pairs) == 0:
-        return float("inf")
-    d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
-    d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
-    return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
-
-
 def _checked_time_step(scene: Scene, system: System, log) -> tuple[float, float]:
     """(dt, dt_limit) of the scene for this system; a configured ``dt`` at or above the
     stability limit ``2/omega_max`` (all active terms) is a config error unless
     ``integrator.allow_unstable_dt``."""
-    dt, limit = scene.time_step(system.omega_max())
-    ic = scene.config.integrator
-    if ic.dt != "auto" and dt >= limit:
-        from .config import ConfigError
+    from .config import time_step
 
-        if not ic.allow_unstable_dt:
-            raise ConfigError(
-                "integrator.dt", ic.dt,
-                f"a time step below the stability limit 2/omega_max = {limit:.4g} "
-                f"tau of this scene (omega_max = {system.omega_max():.4g}, all active "
-                "terms)", hint="use dt = \"auto\" or set allow_unstable_dt = true to "
-                "run it anyway")
-        log(f"warning: integrator.dt = {dt:.4g} tau is above the stability limit "
-            f"{limit:.4g} tau (allow_unstable_dt = true)")
+    dt, limit, warning = time_step(scene.config.integrator, system.omega_max(),
+                                   scene.config.source)
+    if warning:
+        log(warning)
     return dt, limit
 
 
@@ -152,24 +129,13 @@ class _Guards:
                 and np.isfinite(self.system.pos).all()):
             raise self._stop(f"non-finite force or energy at depth {rec.depth:.4g} a: lower "
                              "the time step ([integrator] dt_safety) or refine the lattice")
-        if self.system.has("contact"):
-            # the sine repulsion K_c sin(pi r / r_c) has a finite barrier (K_c at r_c / 2) and
-            # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
-            rc = self.system.term("contact").cutoff
-            kc = self.system.term("contact").strength
-            d = self.closest_sheet_pair(self.system.pos)
-            if d < SELF_CONTACT_STOP * rc:
-                raise self._stop(
-                    f"self-penetration at depth {rec.depth:.4g} a: two sheet particles of a fold "
-                    f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
-                    f"through the contact barrier; raise [physics] contact_strength "
-                    f"(now {kc:g} gamma a)")
-            if d < 0.5 * rc and not self._warned_contact:
-                self._warned_contact = True
-                self.log(f"warning: at depth {rec.depth:.4g} a two sheet particles of a fold are "
-                         f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
-                         f"fold is pressed against the contact barrier; consider a larger "
-                         f"[physics] contact_strength (now {kc:g} gamma a)")
+        for t in self.system.terms:  # the terms' own checks (a fold pressed through)
+            stop, warning = t.check(self.system.pos, rec.depth)
+            if stop:
+                raise self._stop(stop)
+            if warning and t.name not in self._warned_terms:
+                self._warned_terms.add(t.name)
+                self.log(warning)
         loading = [r.force for r in self.records if r.phase == "load"]
         if rec.phase == "load" and loading and max(loading) > 0 and \
                 rec.force < 0.2 * max(loading):
@@ -213,7 +179,7 @@ class Simulation(_Guards):
         self.cfg = scene.config
         self.system = system if system is not None else scene.build_system()
         self.log = log or (lambda s: None)
-        self.indenter = self.system.term("indenter")
+        self.indenter = probe_of(self.system.terms)
         n_sheet = int(self.system.is_sheet.sum())
         self._hold_groups = 0 < n_sheet < len(self.system.pos)
         g = scene.gravity_term
@@ -248,16 +214,7 @@ class Simulation(_Guards):
         self.last_good: dict = {}   # the state after the last record that passed the guards
         self._n_eval = 0            # constrained force evaluations (guard cadence)
         self._guard_ref = None      # positions at the last motion guard
-        self._warned_contact = False
-
-    # the dynamic protocol's probe motion (tests drive it directly)
-    speed = property(lambda self: self.protocol.speed,
-                     lambda self, v: setattr(self.protocol, "speed", v))
-    _dyn_start = property(lambda self: self.protocol.turn,
-                          lambda self, v: setattr(self.protocol, "turn", v))
-
-    def _move_probe(self, step: int) -> None:
-        self.protocol.move_probe(step)
+        self._warned_terms: set[str] = set()  # terms whose check() warning was logged
 
     # ------------------------------------------------------------------ measurement
     def volume(self) -> float:
@@ -393,10 +350,6 @@ class Simulation(_Guards):
         return self.records
 
     # ------------------------------------------------------------------ geometry
-    def closest_sheet_pair(self, pos: np.ndarray) -> float:
-        """Closest non-bonded sheet pair within the contact cut-off (a); inf when none."""
-        return closest_sheet_pair(self.system.term("contact").nlist, pos)
-
     # ------------------------------------------------------------------ restart state
     def state(self) -> dict:
         """Everything needed to continue bit for bit: arrays and scalars."""
@@ -404,9 +357,8 @@ class Simulation(_Guards):
               "step": self.step, "time": self.time, "index": self.index,
               "phase": self.phase, "relaxed": self.relaxed,
               "depth": self.indenter.depth, "wall": self.wall}
-        if self.system.has("contact"):
-            nl = self.system.term("contact").nlist.state()
-            st.update({f"nlist_{k}": v for k, v in nl.items()})
+        for t in self.system.terms:
+            st.update(t.save_state())
         st.update(self.protocol.state())
         # the indenter's last reaction: the block-Jacobi preconditioner reads it when the next
         # relaxation starts (mdfilm.precondition), so a restart needs it to continue bit for bit
@@ -423,9 +375,8 @@ class Simulation(_Guards):
         self.relaxed = bool(st["relaxed"])
         self.indenter.depth = float(st["depth"])
         self.wall = float(st.get("wall", 0.0))
-        if self.system.has("contact"):
-            self.system.term("contact").nlist.restore(
-                {k[6:]: v for k, v in st.items() if k.startswith("nlist_")})
+        for t in self.system.terms:
+            t.restore_state(st)
         self.protocol.restore(st)
         if "indenter_reaction" in st:
             self.indenter.reaction = np.array(st["indenter_reaction"], dtype=np.float64)

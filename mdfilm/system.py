@@ -104,15 +104,13 @@ def _zero_rows(buf, idx):
 def _touched(terms, n: int):
     """Sorted particles whose forces the scatter ``terms`` can change, or None when some term
     does not say (then its buffers are cleared and added in full). Worth it only when it is
-    a small part of the system (contact acts on the sheet only)."""
-    from .forces.contact import Contact
-
+    a small part of the system (:meth:`~mdfilm.forces.base.Term.touched`)."""
     parts = []
     for t in terms:
-        if type(t) is Contact:
-            parts.append(np.asarray(t.nlist.members, np.int64))
-        else:
+        idx = t.touched()
+        if idx is None:
             return None
+        parts.append(idx)
     idx = np.unique(np.concatenate(parts)) if parts else np.zeros(0, np.int64)
     return idx if len(idx) < 0.5 * n else None
 

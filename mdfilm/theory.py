@@ -50,6 +50,8 @@ from scipy.integrate import ode, solve_ivp
 from scipy.interpolate import CubicSpline
 from scipy.special import airy
 
+from .units import film_moduli
+
 __all__ = [
     "AIRY_C3",
     "COEFF_III_EXACT",
@@ -270,8 +272,7 @@ def scales(film_radius, thickness, youngs_modulus, poisson_ratio, surface_tensio
     g = _require_positive("gravity", gravity)
     ri = None if indenter_radius is None else _require_positive("indenter_radius", indenter_radius)
 
-    Y = E * t
-    B = E * t**3 / (12.0 * (1.0 - nu * nu))
+    Y, B = film_moduli(E, t, nu)
     rho_g = rho * g
     lc = math.sqrt(gamma / rho_g)
     lcurv = lc ** (2.0 / 3.0) * R ** (1.0 / 3.0)

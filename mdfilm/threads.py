@@ -1,13 +1,13 @@
 """How many threads run the kernels: measured while the run goes, never guessed.
 
-Why: on a 2-core machine with one other busy process, a 2-thread force evaluation of a
-1,152-particle film took 7.91 ms against 0.15 ms on 1 thread (issue 13). Every kernel splits its
-work into static chunks, one per thread, and waits at the end of each parallel region for the
-slowest chunk; when the OS has parked one of our threads behind the other process, that wait is
-a scheduler time slice (milliseconds), paid by every parallel region of every evaluation. No
-static rule (problem size, load average at start) predicts that: the other process may start
-an hour into the run. So :class:`ThreadGovernor` times the real work under each thread count
-and keeps the faster, re-checking the other now and then at a bounded cost.
+Why (the measurement behind it: docs/PERFORMANCE.md, "History of the code's choices"): every
+kernel splits its work into static chunks, one per thread, and waits at the end of each
+parallel region for the slowest chunk; when the OS has parked one of our threads behind another
+busy process, that wait is a scheduler time slice (milliseconds), paid by every parallel
+region of every evaluation. No static rule (problem size, load average at start) predicts that:
+the other process may start an hour into the run. So :class:`ThreadGovernor` times the real
+work under each thread count and keeps the faster, re-checking the other now and then at a
+bounded cost.
 
 Results do not depend on the choice: the work is split into the system's *chunks*, fixed when
 the system is built (``System.threads``), and the governor only changes how many threads run

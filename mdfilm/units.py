@@ -31,6 +31,23 @@ from dataclasses import dataclass
 SQRT3 = math.sqrt(3.0)
 
 
+def film_moduli(youngs_modulus: float, thickness: float, poisson_ratio: float
+                ) -> tuple[float, float]:
+    """(Y, B) of a film of Young's modulus E, thickness t and Poisson ratio nu: the stretching
+    modulus ``Y = E t`` and the bending modulus ``B = E t^3 / (12 (1 - nu^2))`` (SI in, SI
+    out). The one definition; :func:`film_from_moduli` is its inverse."""
+    E, t, nu = youngs_modulus, thickness, poisson_ratio
+    return E * t, E * t**3 / (12.0 * (1.0 - nu**2))
+
+
+def film_from_moduli(stretching_modulus: float, bending_modulus: float, poisson_ratio: float
+                     ) -> tuple[float, float]:
+    """(E, t) of the film with stretching modulus Y and bending modulus B: the inverse of
+    :func:`film_moduli`, ``t = sqrt(12 (1 - nu^2) B / Y)``, ``E = Y / t``."""
+    t = math.sqrt(12.0 * (1.0 - poisson_ratio**2) * bending_modulus / stretching_modulus)
+    return stretching_modulus / t, t
+
+
 @dataclass(frozen=True)
 class ReducedUnits:
     """Conversion between SI and the engine's reduced units.

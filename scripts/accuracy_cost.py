@@ -60,6 +60,7 @@ import mdfilm.run as mr  # noqa: E402
 from mdfilm.analysis.regimes import Predictions, analyze_force_curve  # noqa: E402
 from mdfilm.config import parse_config  # noqa: E402
 from mdfilm.scene import Scene  # noqa: E402
+from mdfilm.scenes import Groups  # noqa: E402
 
 GAMMA, RHO, G = 0.072, 1000.0, 9.81
 LC = math.sqrt(GAMMA / (RHO * G))
@@ -75,25 +76,12 @@ def scene_dict(lc_over_a=2.5, R_over_lc=4.0, gamma_over_Y=1e-3, eps=1e-5, depth_
                margin_lc=2.5, indenter_radius=None, n_depths=13, **tables) -> dict:
     """A config dict (SI) by dimensionless groups; depths log-spaced from delta_* (low end of
     the band) to ``depth_over_d3`` delta_***."""
-    a = LC / lc_over_a
-    R = R_over_lc * LC
-    Y = GAMMA / gamma_over_Y
-    nu = 1.0 / 3.0
-    B = eps * GAMMA**2 / (RHO * G)
-    t = math.sqrt(12 * (1 - nu**2) * B / Y)
-    lcurv = LC ** (2 / 3) * R ** (1 / 3)
-    d_star = 1.25 * GAMMA / math.sqrt(Y * RHO * G)  # the low end of the delta_* band
-    d3 = 1.37 * lcurv
-    d = {
-        "film": {"radius": R, "thickness": t, "youngs_modulus": Y / t, "poisson_ratio": nu},
-        "liquid": {"surface_tension": GAMMA, "density": RHO, "gravity": G},
-        "domain": {"half_width": R + margin_lc * LC, "spacing": a},
-        "indenter": {"radius": indenter_radius if indenter_radius else 2.0 * a,
-                     "depth": depth_over_d3 * d3},
-        "protocol": {"n_depths": n_depths, "min_depth": d_star},
-        "run": {"threads": 1},
-        "output": {"checkpoint_every": 1e6},
-    }
+    gr = Groups(R_over_lc, lc_over_a, gamma_over_Y, eps, margin_lc, gamma=GAMMA, rho=RHO,
+                g=G, poisson_ratio=1.0 / 3.0)
+    d = gr.config(indenter_radius=indenter_radius if indenter_radius else 2.0 * gr.spacing,
+                  depth=depth_over_d3 * gr.delta_3star, n_depths=n_depths,
+                  min_depth=gr.delta_star_low, run={"threads": 1},
+                  output={"checkpoint_every": 1e6})
     for k, v in tables.items():
         d.setdefault(k, {}).update(v)
     return d

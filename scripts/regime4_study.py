@@ -41,8 +41,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from mdfilm.analysis.convergence import excess_split, extrapolate, ratio_at  # noqa: E402
+from mdfilm.scenes import Groups  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from validate_regimes import G, NU, _fmt, _uptime  # noqa: E402  (the validation study's)
+from validate_regimes import G, _fmt, _uptime  # noqa: E402  (the validation study's)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "regime4"
@@ -85,23 +88,17 @@ class Scene:
         return f"R{self.R_lc:g}_lca{self.lc_a:g}_probe{p}_{self.model}"
 
     def si(self) -> dict:
-        R = self.R_lc * LC
-        Y = GAMMA / self.gY
-        B = self.eps * GAMMA ** 2 / (RHO * G)
-        t = math.sqrt(12.0 * (1.0 - NU ** 2) * B / Y)
-        lcurv = LC ** (2 / 3) * R ** (1 / 3)
+        gr = Groups(self.R_lc, self.lc_a, self.gY, self.eps, self.margin, gamma=GAMMA,
+                    rho=RHO, g=G)
+        lcurv = gr.curvature_length
         film, liquid = MODELS[self.model]
-        return {
-            "film": {"radius": R, "thickness": t, "youngs_modulus": Y / t, "model": film},
-            "liquid": {"surface_tension": GAMMA, "density": RHO, "model": liquid},
-            "domain": {"half_width": R + self.margin * LC, "spacing": LC / self.lc_a},
-            "indenter": {"radius": self.probe_lc * LC, "depth": self.dmax * lcurv},
-            "protocol": {"mode": "quasistatic", "min_depth": self.dmin * lcurv,
-                         "n_depths": self.n_depths, "relax_ftol": self.relax_ftol,
-                         "archimedes_tol": self.archimedes_tol,
-                         "relax_max_iter": self.relax_max_iter},
-            "run": {"threads": 1},
-        }
+        return gr.config(indenter_radius=self.probe_lc * LC, depth=self.dmax * lcurv,
+                         film={"model": film}, liquid={"model": liquid},
+                         protocol={"mode": "quasistatic", "min_depth": self.dmin * lcurv,
+                                   "n_depths": self.n_depths, "relax_ftol": self.relax_ftol,
+                                   "archimedes_tol": self.archimedes_tol,
+                                   "relax_max_iter": self.relax_max_iter},
+                         run={"threads": 1})
 
 
 # Priority 1: what must-show 4 needs (both new models, R/l_c = 8, l_c/a = 3, probes l_c and
@@ -292,87 +289,6 @@ def worker(only=None, budget_s: float = 1800.0, log=print) -> None:
             _run_one(sc, budget_s, log)
         finally:
             (rd / "worker.pid").unlink(missing_ok=True)
-
-
-# ---------------------------------------------------------------------------------------------
-# Numbers (pure functions of arrays: tested in tests/test_regime4_study.py)
-# ---------------------------------------------------------------------------------------------
-
-def ratio_at(x, y, x0):
-    """``y`` at ``x0`` by linear interpolation in (ln x, y); None outside the data (5 % slack)."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    ok = np.isfinite(x) & np.isfinite(y) & (x > 0)
-    x, y = x[ok], y[ok]
-    if len(x) < 2 or not (x.min() / 1.05 <= x0 <= x.max() * 1.05):
-        return None
-    o = np.argsort(x)
-    return float(np.interp(math.log(x0), np.log(x[o]), y[o]))
-
-
-def extrapolate(h, y, forms=("linear", "quadratic", "power")) -> dict:
-    """a -> 0 of ``y(h)`` (``h`` = a/l_c) by least squares of ``y0 + c h^p``.
-
-    ``linear`` p = 1 and ``quadratic`` p = 2 (each with its 1-sigma ``y0`` uncertainty from
-    the fit's covariance when there are more points than parameters); ``power``: p free
-    (needs >= 3 points; with exactly 3 it interpolates). ``form_spread`` is half the range of
-    the forms' ``y0``: the uncertainty from the choice of form.
-    """
-    h, y = np.asarray(h, float), np.asarray(y, float)
-    ok = np.isfinite(h) & np.isfinite(y)
-    h, y = h[ok], y[ok]
-    out = {"h": h.tolist(), "y": y.tolist(), "fits": {}}
-    for form in forms:
-        if form in ("linear", "quadratic"):
-            p = 1.0 if form == "linear" else 2.0
-            if len(h) < 2:
-                continue
-            A = np.stack([np.ones_like(h), h ** p], axis=1)
-            coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-            dof = len(h) - 2
-            err = None
-            if dof > 0:
-                r = y - A @ coef
-                s2 = float(r @ r) / dof
-                cov = s2 * np.linalg.inv(A.T @ A)
-                err = float(math.sqrt(cov[0, 0]))
-            out["fits"][form] = {"y0": float(coef[0]), "c": float(coef[1]), "p": p,
-                                 "y0_err": err, "dof": dof}
-        elif form == "power" and len(h) >= 3:
-            best = None
-            for p in np.linspace(0.5, 3.0, 251):
-                A = np.stack([np.ones_like(h), h ** p], axis=1)
-                coef, *_ = np.linalg.lstsq(A, y, rcond=None)
-                r = y - A @ coef
-                ss = float(r @ r)
-                if best is None or ss < best[0] - 1e-15:
-                    best = (ss, p, coef)
-            ss, p, coef = best
-            out["fits"]["power"] = {"y0": float(coef[0]), "c": float(coef[1]), "p": float(p),
-                                    "y0_err": None, "dof": len(h) - 3}
-    y0s = [f["y0"] for f in out["fits"].values()]
-    if y0s:
-        best = out["fits"].get("linear") or next(iter(out["fits"].values()))
-        out["y0"] = best["y0"]
-        out["fit_err"] = best["y0_err"]
-        out["form_spread"] = 0.5 * (max(y0s) - min(y0s))
-    return out
-
-
-def excess_split(F, F_geo, edge_sheet, edge_liquid, edge_gravity, edge_residual,
-                 model_vertical) -> dict:
-    """Where the excess ``F - F_geo`` is carried, at the circle just inside the film's edge.
-
-    The simulation: F = F (sheet + liquid + gravity + residual) across that circle (fractions
-    of F from the force budget). The model: F_geo = P_model + G_model with P_model = 2 pi gamma
-    R sin(psi(W)) its surface pull at the edge (``model_vertical``, N) and G_model = F_geo -
-    P_model the buoyancy inside. So the excess splits exactly into the surface pull's excess,
-    F (sheet + liquid) - P_model, the buoyancy's excess, F gravity - G_model, and the residual.
-    """
-    pull = F * (edge_sheet + edge_liquid)
-    return {"excess": F - F_geo, "pull": pull - model_vertical,
-            "pull_sheet": F * edge_sheet, "pull_liquid": F * edge_liquid,
-            "gravity": F * edge_gravity - (F_geo - model_vertical),
-            "residual": F * edge_residual}
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -40,11 +39,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from mdfilm.config import parse_config  # noqa: E402
+from mdfilm.scenes import Groups  # noqa: E402
 from mdfilm.scene import Scene  # noqa: E402
 from mdfilm.simulation import Simulation  # noqa: E402
 
 G = 9.81
-NU = 1.0 / 3.0
 
 
 def scene_config(lca: float, gY: float = 1e-3, R_lc: float = 8.0, eps: float = 8e-4,
@@ -52,20 +51,11 @@ def scene_config(lca: float, gY: float = 1e-3, R_lc: float = 8.0, eps: float = 8
                  gamma: float = 0.072, rho: float = 1000.0, margin: float = 3.0,
                  threads: int = 1) -> dict:
     """The R8_g1e-3 family at ``l_c/a = lca`` as a config dict (SI); depths in l_curv."""
-    lc = math.sqrt(gamma / (rho * G))
-    R = R_lc * lc
-    Y = gamma / gY
-    B = eps * gamma ** 2 / (rho * G)
-    t = math.sqrt(12.0 * (1.0 - NU ** 2) * B / Y)
-    lcurv = lc ** (2 / 3) * R ** (1 / 3)
-    return {
-        "film": {"radius": R, "thickness": t, "youngs_modulus": Y / t},
-        "liquid": {"surface_tension": gamma, "density": rho},
-        "domain": {"half_width": R + margin * lc, "spacing": lc / lca},
-        "indenter": {"radius": lc, "depth": dmax * lcurv},
-        "protocol": {"min_depth": dmin * lcurv, "n_depths": n_depths, "mode": "quasistatic"},
-        "run": {"threads": threads},
-    }
+    gr = Groups(R_lc, lca, gY, eps, margin, gamma=gamma, rho=rho, g=G)
+    lcurv = gr.curvature_length
+    return gr.config(indenter_radius=gr.capillary_length, depth=dmax * lcurv,
+                     min_depth=dmin * lcurv, n_depths=n_depths,
+                     protocol={"mode": "quasistatic"}, run={"threads": threads})
 
 
 #: the solvers compared, as ``[protocol]`` settings

@@ -39,6 +39,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from mdfilm.scenes import Groups, annulus_pull, dotted  # noqa: E402
+from mdfilm.units import film_moduli  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "validation"
 RUNS = ROOT / "runs" / "validation"
@@ -85,30 +88,20 @@ class SceneDef:
         return math.sqrt(self.gamma / (self.rho * G))
 
     def si(self) -> dict:
-        lc = self.lc
-        R = self.R_lc * lc
-        Y = self.gamma / self.gY
-        B = self.eps * self.gamma ** 2 / (self.rho * G)
-        t = math.sqrt(12.0 * (1.0 - NU ** 2) * B / Y)
-        E = Y / t
-        a = lc / self.lc_a
-        lcurv = lc ** (2 / 3) * R ** (1 / 3)
-        ds_lo = 1.25 * self.gamma / math.sqrt(Y * self.rho * G)
-        dmin = self.dmin * ds_lo
-        dmax = self.dmax * lcurv
+        gr = Groups(self.R_lc, self.lc_a, self.gY, self.eps, self.margin, gamma=self.gamma,
+                    rho=self.rho, g=G)
+        dmin = self.dmin * gr.delta_star_low
+        dmax = self.dmax * gr.curvature_length
         n = self.n_depths or int(round(self.per_decade * math.log10(dmax / dmin))) + 1
-        return {"film.radius": R, "film.thickness": t, "film.youngs_modulus": E,
-                "liquid.surface_tension": self.gamma, "liquid.density": self.rho,
-                "domain.half_width": R + self.margin * lc, "domain.spacing": a,
-                "indenter.radius": self.indenter_a * lc / 3.0, "indenter.depth": dmax,
-                "protocol.min_depth": dmin, "protocol.n_depths": n, **self.extra}
+        return {**dotted(gr.config(indenter_radius=self.indenter_a * gr.capillary_length / 3.0,
+                                   depth=dmax, min_depth=dmin, n_depths=n)), **self.extra}
 
 
 # Physical indenter radius 2 a at l_c/a = 3 (= 0.667 l_c) everywhere: the scene's floor for the
 # contact sphere is 2 a (a smaller sphere slips through the mesh), and a convergence series must
 # keep the physics (the probe) fixed while a shrinks.
-PAPER_FILM = dict(gY=0.072 / (3.4e9 * 213e-9),
-                  eps=(3.4e9 * (213e-9) ** 3 / (12 * (1 - NU ** 2))) * 1000 * G / 0.072 ** 2)
+_PAPER_Y, _PAPER_B = film_moduli(3.4e9, 213e-9, NU)
+PAPER_FILM = dict(gY=0.072 / _PAPER_Y, eps=_PAPER_B * 1000 * G / 0.072 ** 2)
 
 SCENES = [
     # ---- main: the dimensionless groups (l_c/a = 3, domain R + 3 l_c) ---------------------
@@ -880,17 +873,6 @@ def fig_volume_energy(data, path, names) -> Path | None:
     fig.savefig(path, dpi=105)
     plt.close(fig)
     return path
-
-
-def annulus_pull(retraction_over_R, R, L):
-    """Edge pull / 2 pi R gamma of a zero-rest-length spring liquid (energy density
-    (gamma/2) tr(F^T F) per reference area) filling the annulus R < r < L, when its inner
-    edge is pulled in to W = R - dR and its outer edge is held: the radial map f = A r + B/r
-    (the minimiser) gives P_rr = gamma f'(R) = gamma [1 + (dR/R)(L^2 + R^2)/(L^2 - R^2)].
-    A real liquid (energy gamma x area) pulls with exactly gamma: the excess is the lattice
-    liquid's shear modulus (gamma/2 (lambda_1 - lambda_2)^2 per reference area)."""
-    q = np.asarray(retraction_over_R, float)
-    return 1.0 + q * (L * L + R * R) / (L * L - R * R)
 
 
 def _box_radius(cfg):

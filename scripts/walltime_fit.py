@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mdfilm.io.walltime import tolerance_f_init
+
 _TS = re.compile(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) (.*)$")
 _PAT = {
     "lattice": re.compile(r"lattice (\d+) x (\d+), spacing a = ([\d.]+) (um|mm)"),
@@ -116,25 +118,8 @@ def summarise(runs: list[dict]) -> list[dict]:
 #: the film x liquid model combinations of the study (run directory suffixes)
 MODELS = ("lat_spr", "lat_area", "tf_spr", "tf_area")
 #: FIRE's tolerance factor ln(F_INIT/ftol) / ln(F_INIT/1e-3): F_INIT from the relax_tol rows
-#: of docs/accuracy_cost.csv (see tolerance_f_init)
+#: of docs/accuracy_cost.csv (see mdfilm.io.walltime.tolerance_f_init)
 FTOL_REF = 1e-3
-
-
-def tolerance_f_init(csv_path: Path) -> float:
-    """F_INIT (gamma a) of the tolerance factor: FIRE converges linearly, n ~ ln(F_INIT/ftol);
-    from the steps at ftol = 1e-3 and 1e-5 (archimedes_tol 1e-4) of docs/accuracy_cost.csv:
-    n3/n5 = (x - ln 1e-3)/(x - ln 1e-5), x = ln F_INIT."""
-    import csv
-
-    steps = {}
-    for row in csv.DictReader(open(csv_path)):
-        if row["study"] == "relax_tol":
-            ftol, atol = (float(v) for v in row["value"].split(","))
-            if atol == 1e-4:
-                steps[ftol] = float(row["steps"])
-    q = steps[1e-3] / steps[1e-5]
-    x = (np.log(1e-3) - q * np.log(1e-5)) / (1.0 - q)
-    return float(np.exp(x))
 
 
 def table(runs: list[dict], f_init: float) -> dict:

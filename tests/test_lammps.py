@@ -273,11 +273,17 @@ def test_dihedral_sign_convention(tmp_path, theta_deg):
 def test_force_curve_matches_mdfilm(tmp_path):
     """The same damped-dynamics indentation (linear gravity, no contact) in both codes: force
     curves within 3% above the smallest depths (scripts/compare_lammps.py; a few minutes)."""
-    from script_import import load_script
+    import json
+    import subprocess
+    import sys
 
-    mod = load_script("compare_lammps")
-    s = mod.compare(tmp_path, plot=tmp_path / "lammps_vs_mdfilm.png", log=lambda s: None)
+    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "compare_lammps.py"),
+                          "--out", str(tmp_path),
+                          "--plot", str(tmp_path / "lammps_vs_mdfilm.png")],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
+    s = json.loads((tmp_path / "comparison.json").read_text())
     assert s["depth_max_rel_difference"] < 1e-9
     assert s["records_compared"] >= 10
-    assert s["max_rel_force_difference_above"] < mod.TOLERANCE, s["rel_force_difference"]
+    assert s["max_rel_force_difference_above"] < s["tolerance"], s["rel_force_difference"]
     assert (tmp_path / "lammps_vs_mdfilm.png").exists()

@@ -175,28 +175,29 @@ def test_speed_ramp_moves_the_probe_with_speed_proportional_to_depth():
     d = small_config(n_depths=4, protocol={"mode": "dynamic", "speed": 0.01,
                                            "speed_ramp": True})
     sim = Simulation(Scene.from_config(parse_config(d)))
-    sim._dyn_start = (0, 0.0, 1.0)
-    sim.speed = 0.01
+    dyn = sim.protocol  # the Dynamic protocol moves the probe
+    dyn.turn = (0, 0.0, 1.0)
+    dyn.speed = 0.01
     d_r = float(sim.schedule[0])
 
     def depth(step):
-        sim._move_probe(step)
+        dyn.move_probe(step)
         return sim.indenter.depth
 
-    n_r = d_r / (sim.speed * sim.dt)  # steps to reach d_r at the constant speed
-    assert depth(int(n_r * 0.5)) == pytest.approx(sim.speed * sim.dt * int(n_r * 0.5))
+    n_r = d_r / (dyn.speed * sim.dt)  # steps to reach d_r at the constant speed
+    assert depth(int(n_r * 0.5)) == pytest.approx(dyn.speed * sim.dt * int(n_r * 0.5))
     for k in (1.5, 3.0):  # beyond d_r: d(step) = d_r exp(u/d_r - 1), u = speed dt step
         s = int(n_r * k)
-        assert depth(s) == pytest.approx(d_r * np.exp(sim.speed * sim.dt * s / d_r - 1.0))
+        assert depth(s) == pytest.approx(d_r * np.exp(dyn.speed * sim.dt * s / d_r - 1.0))
         v = (depth(s + 1) - depth(s)) / sim.dt
-        assert v == pytest.approx(sim.speed * depth(s) / d_r, rel=1e-3)
+        assert v == pytest.approx(dyn.speed * depth(s) / d_r, rel=1e-3)
     # unloading from a turning point mirrors it: up at speed ~ depth, back to d_r exactly
     top = depth(int(n_r * 3))
-    sim._dyn_start = (int(n_r * 3), top, -1.0)
-    back = int(n_r * 3) + int(round(d_r * np.log(top / d_r) / (sim.speed * sim.dt)))
+    dyn.turn = (int(n_r * 3), top, -1.0)
+    back = int(n_r * 3) + int(round(d_r * np.log(top / d_r) / (dyn.speed * sim.dt)))
     assert depth(back) == pytest.approx(d_r, rel=1e-3)
     # without the ramp: the constant speed, as before
     sim.cfg = parse_config(small_config(n_depths=4, protocol={"mode": "dynamic",
                                                               "speed": 0.01}))
-    sim._dyn_start = (0, 0.0, 1.0)
-    assert depth(int(n_r * 3)) == pytest.approx(sim.speed * sim.dt * int(n_r * 3))
+    dyn.turn = (0, 0.0, 1.0)
+    assert depth(int(n_r * 3)) == pytest.approx(dyn.speed * sim.dt * int(n_r * 3))

@@ -1,15 +1,17 @@
-"""The regime IV study script's table and extrapolation code on synthetic input (fast; no runs).
-
-scripts/regime4_study.py is a script, not part of the package: it is imported by path.
-"""
+"""The regime IV study's numbers (mdfilm.analysis.convergence) on synthetic input, and its
+checked-in scene configs (examples/regime4/, written by scripts/regime4_study.py)."""
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from script_import import load_script
+from mdfilm.analysis import convergence as study
 
-study = load_script("regime4_study")
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "regime4"
+MODELS = {"lat_spr": ("lattice", "springs"), "tf_spr": ("tension_field", "springs"),
+          "lat_area": ("lattice", "area"), "tf_area": ("tension_field", "area")}
 
 
 def test_ratio_at_interpolates_in_log_depth_and_refuses_outside():
@@ -53,11 +55,19 @@ def test_excess_split_is_an_identity():
 
 
 def test_configs_are_valid_and_name_their_models():
-    from mdfilm.config import parse_config
     import tomllib
 
-    for sc in study.SCENES[:3]:
-        cfg = parse_config(tomllib.loads(study.config_text(sc)))
-        film, liquid = study.MODELS[sc.model]
+    from mdfilm.config import parse_config
+
+    paths = sorted(EXAMPLES.glob("*.toml"))
+    assert paths
+    for p in paths:
+        m = re.fullmatch(r"R(\d+)_lca(\d+)_probe(\d+)p(\d+)_(\w+)", p.stem)
+        assert m, p.name
+        cfg = parse_config(tomllib.loads(p.read_text()))
+        lc = cfg.capillary_length
+        film, liquid = MODELS[m[5]]
         assert cfg.film.model == film and cfg.liquid.model == liquid
-        assert cfg.indenter.radius == pytest.approx(sc.probe_lc * study.LC)
+        assert cfg.film.radius / lc == pytest.approx(float(m[1]), rel=1e-6)
+        assert lc / cfg.domain.spacing == pytest.approx(float(m[2]), rel=1e-6)
+        assert cfg.indenter.radius / lc == pytest.approx(float(f"{m[3]}.{m[4]}"), abs=6e-3)

@@ -1,26 +1,17 @@
-"""scripts/solver_scaling.py (issue #13's measuring tool), imported by path: the solvers on the
-same scene, one row per solver and depth, the comparison against FIRE in the summary."""
+"""scripts/solver_scaling.py (the solvers' measuring tool), run as a script: the solvers on the
+same scene, one row per solver and depth, the comparison against FIRE in the summary. (Its
+scenes come from mdfilm.scenes.Groups, tested in tests/test_term_interface.py.)"""
 from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
-from script_import import load_script
-
-scaling = load_script("solver_scaling")
-
-
-def test_scene_family_is_the_r8_film():
-    # R/l_c = 8, probe of radius l_c, gamma/Y as asked: the scenes the tables are about
-    d = scaling.scene_config(3.0, gY=1e-4)
-    lc = (0.072 / (1000.0 * 9.81)) ** 0.5
-    assert d["film"]["radius"] == pytest.approx(8 * lc)
-    assert d["indenter"]["radius"] == pytest.approx(lc)
-    assert d["domain"]["spacing"] == pytest.approx(lc / 3.0)
-    Y = d["film"]["youngs_modulus"] * d["film"]["thickness"]
-    assert 0.072 / Y == pytest.approx(1e-4)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_two_solvers_one_run_files_and_summary(tmp_path):
@@ -28,8 +19,11 @@ def test_two_solvers_one_run_files_and_summary(tmp_path):
     # written, one CSV row per solver and depth, the same depths, forces within 0.5 % at these
     # unwrinkled depths (the solvers' shared tolerances allow ~1e-5), the ratios consistent
     out = tmp_path / "sc"
-    assert scaling.main(["--lca", "2", "--dmin", "0.3", "--dmax", "0.5", "--n-depths", "2",
-                         "--solvers", "fire", "newton-jacobi", "--out", str(out)]) == 0
+    run = subprocess.run([sys.executable, str(ROOT / "scripts" / "solver_scaling.py"),
+                          "--lca", "2", "--dmin", "0.3", "--dmax", "0.5", "--n-depths", "2",
+                          "--solvers", "fire", "newton-jacobi", "--out", str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=1800)
+    assert run.returncode == 0, run.stderr[-2000:]
     rows = list(csv.DictReader(open(out / "solver_scaling.csv")))
     assert [r["solver"] for r in rows] == ["fire", "fire", "newton-jacobi", "newton-jacobi"]
     assert all(float(r["energy"]) != 0.0 for r in rows)

@@ -19,15 +19,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
 
 
-def _fit_script():
-    from script_import import load_script
-
-    return load_script("walltime_fit")
-
-
 def test_constants_are_the_fit():
     """The module's constants are docs/walltime_fit.json's, rounded to 4 significant digits
-    in the source (so the relative tolerance 1e-3); F_INIT is what the fit script derives from
+    in the source (so the relative tolerance 1e-3); F_INIT is what tolerance_f_init derives from
     docs/accuracy_cost.csv."""
     th = json.loads((ROOT / "docs" / "walltime_fit.json").read_text())["theta"]
     names = {("lattice", "springs"): "lat_spr", ("lattice", "area"): "lat_area",
@@ -40,7 +34,7 @@ def test_constants_are_the_fit():
     for got, want in ((wt.ALPHA, th["alpha"]), (wt.LN_FIRST, th["ln_first"]),
                       (wt.LN_FLAT, th["ln_flat"])):
         assert got == pytest.approx(want, rel=1e-3)
-    f_init = _fit_script().tolerance_f_init(ROOT / "docs" / "accuracy_cost.csv")
+    f_init = wt.tolerance_f_init(ROOT / "docs" / "accuracy_cost.csv")
     assert wt.F_INIT == pytest.approx(f_init, rel=1e-3)
 
 

@@ -138,9 +138,11 @@ def lifted_volume(system, pos: np.ndarray | None = None) -> float:
     """Lifted volume (``a^3``) as the active gravity term weighs it (its own ``volume``: signed
     projected triangles for tilted gravity, ``-sum A0 z`` for linear), else ``-sum A0 z``."""
     pos = system.pos if pos is None else pos
-    for name in ("tilted_gravity", "gravity_linear"):
-        if system.has(name):
-            return float(system.term(name).volume(pos, system.box))
+    from ..forces import gravity_of
+
+    g = gravity_of(system.terms)
+    if g is not None:
+        return float(g.volume(pos, system.box))
     return float(-np.sqrt(3.0) / 2.0 * pos[:, 2].sum())
 
 

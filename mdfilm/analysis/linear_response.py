@@ -281,7 +281,9 @@ def linear_response(scene=None, system=None, pos=None, hessian: HessianZ | None 
         system, pos = relaxed_flat(scene, threads=threads)
     if hessian is None:
         hessian = z_hessian(system, pos, step=step)
-    ind = system.term("indenter") if system.has("indenter") else None
+    from ..forces import probe_of
+
+    ind = probe_of(system.terms)
     Ri = float(radius if radius is not None else ind.radius)
     K = float(stiffness if stiffness is not None else ind.stiffness)
     cx, cy = (ind.cx, ind.cy) if ind is not None else (0.0, 0.0)

@@ -246,8 +246,11 @@ def _flat_reference(cx: _Context) -> SimpleNamespace:
     ref[:, 2] = 0.0
     A_liq = float(geo.projected_areas(ref, box_r, liq_tris).sum())
     W0 = geo.edge_radius(ref, lat.edge_ring, box=box_r)
-    if system.has("indenter"):
-        system.term("indenter").depth = 0.0
+    from ..forces import probe_of
+
+    probe = probe_of(system.terms)
+    if probe is not None:
+        probe.depth = 0.0
     system.compute(ref.copy())
     E = {k: v * u.energy for k, v in system.energies.items()}
     return SimpleNamespace(

@@ -1,9 +1,12 @@
 """Force terms, one module each; the registry maps physics names to classes.
 
 Adding a term is one module and one registry line: write ``forces/<name>.py`` with a
-:class:`~mdfilm.forces.base.Term` subclass that implements the whole interface (``decide``,
-``build``, ``compute``, ``omega2_bound``/``omega2_of``, ``hessian_blocks``,
-``hessian_sparse``, ``lammps``) and add it to the ``register`` loop below. Nothing else
+:class:`~mdfilm.forces.base.Term` subclass that implements the whole interface (``enabled``
+when a config switch rules it, ``decide``, ``build``, ``compute``,
+``omega2_bound``/``omega2_of``, ``hessian_blocks``, ``hessian_sparse``, ``lammps``, and the
+optional hooks: ``save_state``/``restore_state``, ``touched``, ``check``,
+``accepts_prediction``, ``pending_bytes``; the capabilities ``is_gravity``, ``is_probe``,
+``bath_stiffness``) and add it to the ``register`` loop below. Nothing else
 changes: the scene decides and builds the registered terms in the registry's order (the
 evaluation order and the order of the ``e_<term>`` columns), the system sums their
 ``omega^2`` bounds, the block-Jacobi preconditioner their diagonal Hessian blocks, the Newton
@@ -11,6 +14,7 @@ solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`) their sparse Hess
 LAMMPS export asks each one for its lines or its refusal.
 ``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
 """
+from ._kernels import SQRT3
 from .area_liquid import AreaLiquid
 from .base import Decision, LammpsPart, LammpsRefusal, Term
 from .bending import Bending
@@ -37,6 +41,27 @@ def register(cls: type[Term]) -> type[Term]:
     return cls
 
 
+def gravity_of(terms):
+    """The gravity term (:attr:`Term.is_gravity`) among ``terms`` (instances or classes), or
+    None: the one that weighs the lifted volume (a scene runs at most one)."""
+    return next((t for t in terms if t.is_gravity), None)
+
+
+def probe_of(terms):
+    """The probe (:attr:`Term.is_probe`) among ``terms``, or None."""
+    return next((t for t in terms if t.is_probe), None)
+
+
+def bath_stiffness(terms) -> float:
+    """The bath's spring constant (reduced) of the first of ``terms`` that is the bath's
+    springs (:attr:`Term.bath_stiffness`), else ``gamma/sqrt(3)`` (gamma = 1): the scale the
+    preconditioners' regularisations are set from."""
+    for t in terms:
+        if t.bath_stiffness is not None:
+            return t.bath_stiffness
+    return 1.0 / SQRT3
+
+
 def unregister(name: str) -> None:
     """Remove a term class from the registry (tests that register a toy term)."""
     TERMS.pop(name, None)
@@ -46,6 +71,7 @@ for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Cont
              TensionField, AreaLiquid):
     register(_cls)
 
-__all__ = ["TERMS", "register", "unregister", "Term", "Decision", "LammpsPart",
+__all__ = ["TERMS", "register", "unregister", "gravity_of", "probe_of", "bath_stiffness",
+           "Term", "Decision", "LammpsPart",
            "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
            "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]

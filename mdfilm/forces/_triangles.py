@@ -28,8 +28,7 @@ import numpy as np
 from ._kernels import add_virial, chunk_bounds, min_image
 from .base import Term, virial_args
 
-#: Triangles per block: ``G`` and ``F`` of one block are 2 x 6 KiB (measured: 32-256 alike;
-#: 128 is 4 % faster than 64 at 10^5 particles)
+#: Triangles per block: ``G`` and ``F`` of one block are 2 x 6 KiB (docs/PERFORMANCE.md)
 BLOCK = 128
 
 
@@ -209,8 +208,8 @@ class TriangleTerm(Term):
 
     def _kernel_triangles(self) -> np.ndarray:
         """``triangles`` as uint32 for the force kernel (kept while ``triangles`` is the same
-        array): unsigned indices carry no negative-index check, and half the bytes (measured:
-        the area liquid 25-35 % faster at 10^5 particles, where the kernel is memory-bound)."""
+        array): unsigned indices carry no negative-index check, and half the bytes (the kernel
+        is memory-bound at large N; docs/PERFORMANCE.md)."""
         cached = getattr(self, "_u32", None)
         if cached is None or cached[0] is not self.triangles:
             assert len(self.triangles) == 0 or self.triangles.max() < 2**32

@@ -47,7 +47,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, cross, edge_vectors,
                          gather_edges, hessian_coo, scatter_block, unit_normal)
-from .base import Decision, LammpsRefusal
+from .base import Decision, LammpsRefusal, present_and_enabled
 from ..units import SQRT3
 
 #: Reference (equilateral, a = 1) triangle area
@@ -268,16 +268,19 @@ class AreaLiquid(TriangleTerm):
         return cls(tris, w, beta, regularization, surface_tension, shape, area0)
 
     @classmethod
-    def decide(cls, scene):
-        has_liquid = scene.lattice.n_sheet < scene.lattice.n
-        model = scene.config.liquid.model
-        if not has_liquid:
-            return Decision(False, "no liquid particle")
+    def enabled(cls, config):
+        model = config.liquid.model
         if model != "area":
             return Decision(False, f"liquid.model = {model!r}: the springs carry the bath")
-        return Decision(True, (
+        return None
+
+    @classmethod
+    def decide(cls, scene):
+        return present_and_enabled(
+            cls, scene, scene.lattice.n_sheet < scene.lattice.n,
             "liquid.model = 'area': the bath's surface energy is gamma x its area (no shear "
-            f"modulus); shape regulariser kappa = {scene.config.liquid.area_regularization:g}"))
+            f"modulus); shape regulariser kappa = {scene.config.liquid.area_regularization:g}",
+            "no liquid particle")
 
     @classmethod
     def build(cls, scene):
@@ -343,8 +346,6 @@ class AreaLiquid(TriangleTerm):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.liquid.model != "area":
-            return 0.0
         return cls.bound(1.0, params.config.liquid.area_regularization)
 
     def params(self):

@@ -5,6 +5,9 @@ topology it acts on, and a numba kernel that returns its energy and adds its for
 never knows the integrator. It also carries everything else about itself, so that adding a
 term is one module and one registry line (:mod:`mdfilm.forces`):
 
+* :meth:`Term.enabled` — what the config's own switches (``[physics] <name>``, a model key)
+  force, the one statement of that rule: :meth:`Term.decide` returns it when it is not None,
+  and a term it switches off adds nothing to ``omega_max`` (:meth:`Term.omega2_enabled`);
 * :meth:`Term.decide` — whether a scene needs it, and why (logged in the run header);
 * :meth:`Term.build` — the term for a scene (reduced units);
 * :meth:`Term.omega2_bound` — its contribution to ``omega_max^2``, the only place such a bound
@@ -14,7 +17,13 @@ term is one module and one registry line (:mod:`mdfilm.forces`):
   preconditioner, :mod:`mdfilm.precondition`);
 * :meth:`Term.hessian_sparse` — a sparse positive semi-definite approximation of its whole
   Hessian (the Newton solver's preconditioner, :mod:`mdfilm.hessian`);
-* :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`.
+* :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`;
+* optional hooks, with defaults that do nothing, so that no code outside ``mdfilm/forces``
+  names a term: its restart state (:meth:`Term.save_state`/:meth:`Term.restore_state`), the
+  particles it acts on (:meth:`Term.touched`), its checks after a record (:meth:`Term.check`)
+  and on the predictor (:meth:`Term.accepts_prediction`), memory it will allocate
+  (:meth:`Term.pending_bytes`), and the capabilities :attr:`Term.is_gravity`,
+  :attr:`Term.is_probe` and :attr:`Term.bath_stiffness` the engine looks terms up by.
 
 The base class raises :class:`NotImplementedError` for each of them: a term that lacks one is
 never silently skipped. The :class:`~mdfilm.system.System` holds the list of active terms and
@@ -45,15 +54,20 @@ def forced(value: str, name: str) -> Decision | None:
     return None
 
 
-def replaceable(present: bool, key: str, model: str, native: str, replaced: str,
-                on_reason: str, off_reason: str) -> Decision:
-    """The decision of a term that a config model switch can replace: off when the config's
-    ``key`` (e.g. ``"film.model"``) is ``model``, not the term's own ``native``; else on
-    when the scene has what it acts on (``present``). ``replaced`` names what is replaced
-    in the logged reason; ``on_reason``/``off_reason`` the reasons otherwise."""
-    if present and model != native:
-        return Decision(False, f"{key} = {model!r} replaces {replaced}")
-    return Decision(present, on_reason if present else off_reason)
+def replaced(key: str, model: str, native: str, what: str) -> Decision | None:
+    """The decision a config model switch forces on a term it can replace: off when the
+    config's ``key`` (e.g. ``"film.model"``) is ``model``, not the term's own ``native``
+    (``what`` names what is replaced in the logged reason); None otherwise."""
+    return None if model == native else Decision(False, f"{key} = {model!r} replaces {what}")
+
+
+def present_and_enabled(cls, scene, present: bool, on_reason: str, off_reason: str
+                        ) -> Decision:
+    """The usual decision: off (``off_reason``) when the scene lacks what the term acts on
+    (``present``), else what :meth:`Term.enabled` forces, else on (``on_reason``)."""
+    if not present:
+        return Decision(False, off_reason)
+    return cls.enabled(scene.config) or Decision(True, on_reason)
 
 
 class LammpsRefusal(Exception):
@@ -87,13 +101,31 @@ class Term:
     Subclasses set :attr:`name` (the physics name, used for ``e_<name>`` columns and the
     registry) and :attr:`internal` (True when the term is an interaction between particles, so
     that it exerts no net force and enters the membrane stress; False for external fields:
-    gravity and the indenter).
+    gravity and the indenter); a gravity term sets :attr:`is_gravity`.
     """
 
     name: ClassVar[str] = "term"
     internal: ClassVar[bool] = True
+    #: True for a gravity term: it weighs the lifted volume, ``volume(pos, box)`` (``a^3``)
+    is_gravity: ClassVar[bool] = False
+    #: True for the probe: its ``depth`` the protocols move, its ``reaction`` the measured force
+    is_probe: ClassVar[bool] = False
 
     # -- the scene's questions (classmethods: asked before the term exists) ---------------
+    @classmethod
+    def enabled(cls, config) -> Decision | None:
+        """The decision ``config`` (a :class:`~mdfilm.config.Config`) forces by its own
+        switches (``[physics] <name> = "on" | "off"``, a model key that replaces the term),
+        or None when the scene decides (:meth:`decide`). The default: no switch."""
+        return None
+
+    @classmethod
+    def omega2_enabled(cls, params) -> float:
+        """:meth:`omega2_of`, or 0 when :meth:`enabled` switches the term off for
+        ``params.config``: the bound the config's check and the LAMMPS export sum."""
+        d = cls.enabled(params.config)
+        return 0.0 if d is not None and not d.on else cls.omega2_of(params)
+
     @classmethod
     def decide(cls, scene) -> Decision:
         """Whether ``scene`` (a :class:`~mdfilm.scene.Scene`) needs this term, and why."""
@@ -107,8 +139,8 @@ class Term:
     @classmethod
     def omega2_of(cls, params) -> float:
         """:meth:`omega2_bound` from a scene's reduced numbers (a
-        :class:`~mdfilm.scene.SceneParameters`), before anything is built; 0 when the
-        config's ``[physics]`` switch rules the term out."""
+        :class:`~mdfilm.scene.SceneParameters`), before anything is built (whatever
+        :meth:`enabled` says: :meth:`omega2_enabled` applies it)."""
         raise NotImplementedError(f"{cls.__name__}.omega2_of")
 
     @classmethod
@@ -158,6 +190,38 @@ class Term:
     def params(self) -> dict:
         """Parameters for logs, checkpoints and exports (reduced units)."""
         return {}
+
+    # -- optional hooks: a term with state or checks of its own (the defaults do nothing) -----
+    #: the bath's spring constant (reduced) when this term is the bath's zero-rest-length
+    #: springs, else None: the scale the preconditioners' shifts are set from
+    bath_stiffness: float | None = None
+
+    def save_state(self) -> dict:
+        """The term's own state a restart needs (arrays and scalars), keyed by names unique
+        to the term; merged into :meth:`mdfilm.simulation.Simulation.state`."""
+        return {}
+
+    def restore_state(self, st: dict) -> None:
+        """Restore what :meth:`save_state` saved (``st`` holds the whole simulation state)."""
+
+    def touched(self) -> np.ndarray | None:
+        """The particles whose forces this term can change (sorted int64), or None for "any":
+        a term that acts on few lets the system clear and add only theirs."""
+        return None
+
+    def check(self, pos: np.ndarray, depth: float) -> tuple[str | None, str | None]:
+        """(stop, warning): after each record at ``depth`` (a), a message that stops the run
+        (the state is broken) and one that is warned once, or None each."""
+        return None, None
+
+    def accepts_prediction(self, pred: np.ndarray, pos: np.ndarray) -> bool:
+        """Whether the quasi-static predictor may start from ``pred`` rather than the last
+        equilibrium ``pos``."""
+        return True
+
+    def pending_bytes(self) -> int:
+        """Memory the term will allocate once it runs (e.g. a neighbour list), not yet held."""
+        return 0
 
     def __repr__(self) -> str:
         p = ", ".join(f"{k}={v!r}" for k, v in self.params().items() if np.isscalar(v))

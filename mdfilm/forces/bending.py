@@ -93,28 +93,31 @@ def bending_kernel(pos, box, hinges, C, hw, fbuf, ebuf, vbuf, want_virial):
 
 
 @nb.njit(inline="always", cache=True)
-def _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy):
-    """``m = (r_j - r_i) x (r_k - r_i)`` of hinge ``h``'s first triangle, and ``|m|``."""
+def _hinge_block(pos, hinges, h, C, w, Lx, Ly, iLx, iLy):
+    """(c, n) of hinge ``h``'s out-of-plane stiffness estimate ``c n n^T``: ``theta ~ g . dz``
+    with ``|g_p| ~ 1/h``, ``h = sqrt(3)/2``, so ``c = C w_h (4/3)``; ``n`` the unit normal
+    of its first triangle ``(r_j - r_i) x (r_k - r_i)`` (``c = 0`` for a degenerate one).
+    Each particle's diagonal block and the sparse Hessian's blocks are ``+-c n n^T``."""
     i = hinges[h, 0]
     ax, ay, az = pair_vector(pos, i, hinges[h, 1], Lx, Ly, iLx, iLy)
     bx, by, bz = pair_vector(pos, i, hinges[h, 2], Lx, Ly, iLx, iLy)
     mx, my, mz = cross(ax, ay, az, bx, by, bz)
-    return mx, my, mz, np.sqrt(mx * mx + my * my + mz * mz)
+    mm = np.sqrt(mx * mx + my * my + mz * mz)
+    if mm == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return C * w[h] * 4.0 / 3.0, mx / mm, my / mm, mz / mm
 
 
 @nb.njit(cache=True)
 def bending_hessian(H, pos, box, hinges, C, w):
-    """Out-of-plane estimate of each hinge's diagonal blocks: ``theta ~ g . dz`` with
-    ``|g_p| ~ 1/h``, ``h = sqrt(3)/2``, so a block ``C (4/3) n n^T`` on each of the four
-    particles (``n`` the normal of the hinge's first triangle), times the hinge's weight."""
+    """Out-of-plane estimate of each hinge's diagonal blocks: :func:`_hinge_block`'s
+    ``c n n^T`` on each of its four particles."""
     Lx, Ly = box[0], box[1]
     iLx, iLy = 1.0 / Lx, 1.0 / Ly
     for h in range(hinges.shape[0]):
-        c = C * w[h] * 4.0 / 3.0
-        nx, ny, nz, nn = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
-        if nn == 0.0:
+        c, nx, ny, nz = _hinge_block(pos, hinges, h, C, w, Lx, Ly, iLx, iLy)
+        if c == 0.0:
             continue
-        nx, ny, nz = nx / nn, ny / nn, nz / nn
         for q in range(4):
             add_block(H, hinges[h, q], c * nx * nx, c * ny * ny, c * nz * nz, c * nx * ny,
                       c * nx * nz, c * ny * nz)
@@ -123,9 +126,10 @@ def bending_hessian(H, pos, box, hinges, C, w):
 @nb.njit(cache=True)
 def bending_sparse(pos, box, hinges, C, w):
     """(rows, cols, vals), 144 a hinge: the flat hinge's rank-one stiffness
-    ``C (4/3) g g^T (x) n n^T`` with ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` (``theta ~
-    g . dz (2/sqrt(3))``; ``n`` the first triangle's normal): exact for a flat equilateral
-    hinge, positive semi-definite everywhere (times the hinge's weight ``w``)."""
+    ``c g g^T (x) n n^T`` with ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` (``theta ~
+    g . dz (2/sqrt(3))``; ``c``, ``n`` from :func:`_hinge_block`, whose diagonal blocks
+    :func:`bending_hessian` adds): exact for a flat equilateral hinge, positive
+    semi-definite everywhere."""
     nh = hinges.shape[0]
     rows = np.empty(144 * nh, np.int64)
     cols = np.empty(144 * nh, np.int64)
@@ -135,9 +139,8 @@ def bending_sparse(pos, box, hinges, C, w):
     sign = np.array([1.0, -1.0, -1.0, 1.0])
     at = 0
     for h in range(nh):
-        c = C * w[h] * 4.0 / 3.0
-        mx, my, mz, mm = _first_normal(pos, hinges, h, Lx, Ly, iLx, iLy)
-        n = (mx / mm, my / mm, mz / mm)
+        c, nx, ny, nz = _hinge_block(pos, hinges, h, C, w, Lx, Ly, iLx, iLy)
+        n = (nx, ny, nz)
         for p in range(4):
             for q in range(4):
                 s = c * sign[p] * sign[q]
@@ -188,9 +191,13 @@ class Bending(Term):
                                           minlength=n).max())
 
     @classmethod
+    def enabled(cls, config):
+        return forced(config.physics.bending, "bending")
+
+    @classmethod
     def decide(cls, scene):
         B = scene.config.bending_modulus  # J, for the log
-        return forced(scene.config.physics.bending, "bending") or (
+        return cls.enabled(scene.config) or (
             Decision(True, f"B = {B:.3g} J > 0") if B > 0 and scene.has_sheet
             else Decision(False, "B = 0"))
 
@@ -216,8 +223,6 @@ class Bending(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.physics.bending == "off":
-            return 0.0
         return cls.bound(cls.hinge_constant(params.bending_modulus))
 
     @classmethod

@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from ..neighbors import NeighborList
+from ..neighbors import NeighborList, build_pairs
 from ._hessian import central_diagonal, central_triplets, pair_directions
 from ._kernels import chunk_bounds, pair_of, scatter_pair
 from .base import Decision, LammpsPart, Term, virial_args
@@ -26,6 +26,9 @@ from .base import Decision, LammpsPart, Term, virial_args
 #: slopes of order one, regime IV's folds, where the sheet can touch itself; below, wrinkles
 #: have amplitudes far below the spacing and self-contact cannot happen
 CONTACT_DEPTH = 1.0
+#: A record with two non-bonded sheet particles closer than this fraction of the cut-off stops
+#: the run (self-penetration); below half the cut-off it is warned about (once).
+SELF_CONTACT_STOP = 0.25
 
 
 @nb.njit(cache=True)
@@ -93,15 +96,20 @@ class Contact(Term):
                                   n_particles=n_particles)
 
     @classmethod
+    def enabled(cls, config):
+        c = config.physics.contact
+        return None if c == "auto" else Decision(c == "on", f"[physics] contact = {c!r}")
+
+    @classmethod
     def decide(cls, scene):
-        phy = scene.config.physics
         if not getattr(scene.mesh, "uniform", True):
             # the cut-off is one length in a; a graded mesh would need it per pair from the
             # local element size (config validation refuses contact = "on" there)
             return Decision(False, "graded mesh: self-contact not implemented (its cut-off "
                                    "would have to follow the local element size)")
-        if phy.contact != "auto":
-            return Decision(phy.contact == "on", f"[physics] contact = {phy.contact!r}")
+        forced = cls.enabled(scene.config)
+        if forced is not None:
+            return forced
         ratio = scene.max_depth / scene.curvature_length
         deep = ratio >= CONTACT_DEPTH
         return Decision(bool(deep and scene.has_sheet),
@@ -122,7 +130,7 @@ class Contact(Term):
     @classmethod
     def omega2_of(cls, params):
         phy = params.config.physics
-        return 0.0 if phy.contact == "off" else cls.bound(phy.contact_strength, phy.contact_cutoff)
+        return cls.bound(phy.contact_strength, phy.contact_cutoff)
 
     @classmethod
     def lammps(cls, scene):
@@ -163,3 +171,52 @@ class Contact(Term):
 
     def params(self):
         return {"strength": self.strength, "cutoff": self.cutoff, "skin": self.nlist.skin}
+
+    # -- the hooks: the neighbour list's state, the fold guards -------------------------
+    def save_state(self):
+        return {f"nlist_{k}": v for k, v in self.nlist.state().items()}
+
+    def restore_state(self, st):
+        self.nlist.restore({k[6:]: v for k, v in st.items() if k.startswith("nlist_")})
+
+    def touched(self):
+        return np.asarray(self.nlist.members, np.int64)
+
+    def closest_pair(self, pos: np.ndarray) -> float:
+        """Distance of the closest non-bonded pair of sheet particles within the cut-off
+        (a); inf when there is none."""
+        nl = self.nlist
+        pairs = build_pairs(pos, nl.members, nl.excl_ptr, nl.excl_idx, nl.box, nl.cutoff)
+        if len(pairs) == 0:
+            return float("inf")
+        d = pos[pairs[:, 1]] - pos[pairs[:, 0]]
+        d[:, :2] -= nl.box * np.round(d[:, :2] / nl.box)
+        return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+
+    def check(self, pos, depth):
+        # the sine repulsion K_c sin(pi r / r_c) has a finite barrier (K_c at r_c / 2) and
+        # vanishes at r = 0: layers of a fold pressed harder than K_c pass through it
+        rc, kc = self.cutoff, self.strength
+        d = self.closest_pair(pos)
+        if d < SELF_CONTACT_STOP * rc:
+            return (f"self-penetration at depth {depth:.4g} a: two sheet particles of a fold "
+                    f"are {d:.3g} a apart (contact cut-off {rc:g} a): the layers were pressed "
+                    f"through the contact barrier; raise [physics] contact_strength "
+                    f"(now {kc:g} gamma a)"), None
+        if d < 0.5 * rc:
+            return None, (f"warning: at depth {depth:.4g} a two sheet particles of a fold are "
+                          f"{d:.3g} a apart, inside half the contact cut-off ({rc:g} a): the "
+                          f"fold is pressed against the contact barrier; consider a larger "
+                          f"[physics] contact_strength (now {kc:g} gamma a)")
+        return None, None
+
+    def accepts_prediction(self, pred, pos):
+        # folds: extrapolating two layers of a fold can carry them through each other, and
+        # the repulsion vanishes at r = 0, so a pair predicted closer than r_c / 2 may never
+        # be pushed back
+        d_pred = self.closest_pair(pred)
+        return not (d_pred < 0.5 * self.cutoff and d_pred < self.closest_pair(pos))
+
+    def pending_bytes(self):
+        # the neighbour list, once built (about 12 pairs of 16 bytes per member)
+        return 0 if len(self.nlist.pairs) else 12 * len(self.nlist.members) * 16

@@ -23,6 +23,20 @@ TILT_SLOPE = 0.1
 AIRY_SLOPE = 0.7290111
 
 
+def _who(config) -> str:
+    return "interface" if config.physics.gravity_on == "interface" else "sheet only"
+
+
+def gravity_enabled(config, model: str) -> Decision | None:
+    """What ``[physics] gravity`` forces on the gravity term ``model`` (``"linear"`` or
+    ``"tilted"``): on when it names the model, off when it names another or ``"off"``, None
+    for ``"auto"`` (the scene decides, :func:`gravity_model`)."""
+    g = config.physics.gravity
+    if g == "auto":
+        return None
+    return Decision(g == model, f"[physics] gravity = {g!r}; on the {_who(config)}")
+
+
 def gravity_model(scene) -> tuple[str, str]:
     """(``"linear"`` | ``"tilted"`` | ``"off"``, why) for a scene: ``auto`` is tilted
     gravity when the largest slope the geometric model predicts, ``0.729 delta_max / l_curv``
@@ -39,22 +53,23 @@ def gravity_model(scene) -> tuple[str, str]:
                                 f"{TILT_SLOPE}: small slopes")
     else:
         why = f"[physics] gravity = {g!r}"
-    on = "interface" if phy.gravity_on == "interface" else "sheet only"
-    return g, f"{why}; on the {on}"
+    return g, f"{why}; on the {_who(scene.config)}"
 
 
 def gravity_decision(scene, model: str) -> Decision:
-    """The decision of the gravity term ``model`` (``"linear"`` or ``"tilted"``)."""
+    """The decision of the gravity term ``model`` (``"linear"`` or ``"tilted"``): what
+    :func:`gravity_enabled` forces, else the scene's slopes (:func:`gravity_model`)."""
+    forced = gravity_enabled(scene.config, model)
+    if forced is not None:
+        return forced
     g, why = gravity_model(scene)
     return Decision(g == model, why)
 
 
-def gravity_omega2(params, model: str) -> float:
-    """omega^2 bound ``k_g = (sqrt(3)/2) rho g`` of the gravity term ``model`` (``"linear"``
-    or ``"tilted"``), 0 when ``[physics] gravity`` rules it out: both bound a particle by its
-    flat column's weight (tilted gravity's in-plane part is second order in z)."""
-    if params.config.physics.gravity in ("off", "tilted" if model == "linear" else "linear"):
-        return 0.0
+def gravity_omega2(params) -> float:
+    """omega^2 bound ``k_g = (sqrt(3)/2) rho g`` of either gravity term: both bound a
+    particle by its flat column's weight (tilted gravity's in-plane part is second order
+    in z)."""
     return SQRT3 / 2.0 * params.weight_density
 
 
@@ -116,6 +131,7 @@ class GravityLinear(Term):
 
     name = "gravity_linear"
     internal = False
+    is_gravity = True
 
     def __init__(self, members: np.ndarray, weight_density: float, area=None):
         self.members = np.ascontiguousarray(members, dtype=np.int64)
@@ -127,6 +143,10 @@ class GravityLinear(Term):
         self.weight = (np.ones(n) if area is None else
                        np.array(np.broadcast_to(area, (n,)), dtype=np.float64) / self.area)
         self.uniform = bool(area is None or np.all(self.weight == 1.0))
+
+    @classmethod
+    def enabled(cls, config):
+        return gravity_enabled(config, "linear")
 
     @classmethod
     def decide(cls, scene):
@@ -143,7 +163,7 @@ class GravityLinear(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        return gravity_omega2(params, "linear")
+        return gravity_omega2(params)
 
     @classmethod
     def lammps(cls, scene):

@@ -114,6 +114,7 @@ class Indenter(Term):
 
     name = "indenter"
     internal = False
+    is_probe = True
 
     def __init__(self, radius: float, stiffness: float, depth: float = 0.0,
                  max_force: float = 0.0, centre_xy=(0.0, 0.0)):

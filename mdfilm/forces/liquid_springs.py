@@ -17,7 +17,7 @@ import numpy as np
 from ._bonds import bond_kernel, liquid_bond  # noqa: F401  (liquid_bond: the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import LammpsPart, Term, replaceable, virial_args
+from .base import LammpsPart, Term, present_and_enabled, replaced, virial_args
 
 
 class LiquidSprings(Term):
@@ -48,10 +48,13 @@ class LiquidSprings(Term):
         self._row = _max_row_sum(self.bonds, self.weight)
 
     @classmethod
+    def enabled(cls, config):
+        return replaced("liquid.model", config.liquid.model, "springs", "the springs")
+
+    @classmethod
     def decide(cls, scene):
-        return replaceable(scene.has_liquid, "liquid.model", scene.config.liquid.model,
-                           "springs", "the springs", "the bath's surface tension",
-                           "no liquid particle")
+        return present_and_enabled(cls, scene, scene.has_liquid, "the bath's surface tension",
+                                   "no liquid particle")
 
     @classmethod
     def build(cls, scene):
@@ -67,8 +70,6 @@ class LiquidSprings(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.liquid.model != "springs":
-            return 0.0
         return cls.bound(1.0 / SQRT3)
 
     @classmethod
@@ -100,6 +101,10 @@ class LiquidSprings(Term):
 
     def params(self):
         return {"surface_tension": self.surface_tension, "k": self.k, "n_bonds": len(self.bonds)}
+
+    @property
+    def bath_stiffness(self):
+        return self.k
 
 
 def _max_row_sum(bonds: np.ndarray, weight: np.ndarray) -> float:

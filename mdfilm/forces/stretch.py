@@ -12,7 +12,7 @@ import numpy as np
 from ._bonds import bond_kernel, stretch_bond  # noqa: F401  (stretch_bond: the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import Decision, LammpsPart, Term, replaceable, virial_args
+from .base import Decision, LammpsPart, Term, present_and_enabled, replaced, virial_args
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
@@ -52,14 +52,17 @@ class Stretch(Term):
         self._ones = np.ones(len(self.bonds))
 
     @classmethod
+    def enabled(cls, config):
+        return replaced("film.model", config.film.model, "lattice", "the sheet bonds")
+
+    @classmethod
     def decide(cls, scene):
-        if scene.has_sheet and scene.config.film.model == "lattice" and not _sheet_uniform(
-                scene.mesh):
+        d = present_and_enabled(cls, scene, scene.has_sheet, "the film's in-plane elasticity",
+                                "no sheet particle")
+        if d.on and not _sheet_uniform(scene.mesh):
             # config validation refuses this scene before it gets here (one line, exit 2)
             return Decision(False, "a Seung-Nelson bond sheet needs equilateral triangles")
-        return replaceable(scene.has_sheet, "film.model", scene.config.film.model, "lattice",
-                           "the sheet bonds", "the film's in-plane elasticity",
-                           "no sheet particle")
+        return d
 
     @classmethod
     def build(cls, scene):
@@ -79,8 +82,6 @@ class Stretch(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.film.model != "lattice":
-            return 0.0
         return cls.bound(cls.spring_constant(params.youngs_2d))
 
     @classmethod

@@ -31,7 +31,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, add_diagonal_blocks, box_lengths, chunk_blocks,
                          edge_vectors, gather_edges, hessian_coo, scatter_block, times_2x2)
-from .base import Decision, LammpsRefusal
+from .base import Decision, LammpsRefusal, present_and_enabled
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
 NU = 1.0 / 3.0
@@ -284,15 +284,19 @@ class TensionField(TriangleTerm):
         return term
 
     @classmethod
-    def decide(cls, scene):
-        if scene.lattice.n_sheet == 0:
-            return Decision(False, "no sheet particle")
-        model = scene.config.film.model
+    def enabled(cls, config):
+        model = config.film.model
         if model != "tension_field":
             return Decision(False, f"film.model = {model!r}: the sheet bonds carry the film")
-        return Decision(True, "film.model = 'tension_field': relaxed StVK triangles (no "
-                              "compression: the epsilon -> 0 limit of a wrinkled film), "
-                              "replacing the sheet bonds")
+        return None
+
+    @classmethod
+    def decide(cls, scene):
+        return present_and_enabled(
+            cls, scene, scene.lattice.n_sheet > 0,
+            "film.model = 'tension_field': relaxed StVK triangles (no compression: the "
+            "epsilon -> 0 limit of a wrinkled film), replacing the sheet bonds",
+            "no sheet particle")
 
     @classmethod
     def build(cls, scene):
@@ -325,8 +329,6 @@ class TensionField(TriangleTerm):
 
     @classmethod
     def omega2_of(cls, params):
-        if params.config.film.model != "tension_field":
-            return 0.0
         return cls.bound(params.youngs_2d)
 
     @staticmethod

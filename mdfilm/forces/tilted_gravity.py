@@ -16,7 +16,7 @@ from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds, min_image
 from .base import LammpsRefusal, Term, virial_args
-from .gravity_linear import gravity_decision, gravity_model, gravity_omega2
+from .gravity_linear import gravity_decision, gravity_enabled, gravity_model, gravity_omega2
 
 
 THIRD = 1.0 / 3.0
@@ -131,6 +131,7 @@ class TiltedGravity(Term):
 
     name = "tilted_gravity"
     internal = False
+    is_gravity = True
 
     def __init__(self, triangles: np.ndarray, weight_density: float,
                  area_scale: float = 1.0):
@@ -139,6 +140,10 @@ class TiltedGravity(Term):
         #: largest lumped vertex area over the lattice's sqrt(3)/2 (1 on the lattice): the
         #: omega bound's scale on any other mesh
         self.area_scale = float(area_scale)
+
+    @classmethod
+    def enabled(cls, config):
+        return gravity_enabled(config, "tilted")
 
     @classmethod
     def decide(cls, scene):
@@ -161,7 +166,7 @@ class TiltedGravity(Term):
 
     @classmethod
     def omega2_of(cls, params):
-        return gravity_omega2(params, "tilted")
+        return gravity_omega2(params)
 
     @classmethod
     def lammps(cls, scene):

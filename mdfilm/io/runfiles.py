@@ -206,16 +206,17 @@ def read_force_csv(path, cut_tail: bool | None = None) -> dict[str, np.ndarray]:
                 break
             raise ForceCSVError(f"{p}: line {k} is damaged ({e}): the file was cut "
                                 "mid-row or edited") from None
-    out: dict[str, np.ndarray] = {}
-    for j, c in enumerate(header):
-        vals = [r[j] for r in rows]
-        if c == "phase":
-            out[c] = np.array(vals, dtype=str)
-        elif c in ("step", "converged", "n_iter"):
-            out[c] = np.array(vals, dtype=np.int64)
-        else:
-            out[c] = np.array(vals, dtype=np.float64)
-    return out
+    return {c: column_array(c, [r[j] for r in rows]) for j, c in enumerate(header)}
+
+
+def column_array(column: str, values) -> np.ndarray:
+    """The values of one ``force.csv`` column as an array of its type: ``phase`` str;
+    ``step``, ``converged``, ``n_iter`` int64; the rest float64."""
+    if column == "phase":
+        return np.array(values, dtype=str)
+    if column in ("step", "converged", "n_iter"):
+        return np.array(values, dtype=np.int64)
+    return np.array(values, dtype=np.float64)
 
 
 read_force_csv.dropped_rows = 0

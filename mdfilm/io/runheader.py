@@ -49,8 +49,7 @@ def memory_estimate(sim) -> tuple[float, float]:
     n = sys_.n
     total += 2 * n * 3 * 8    # the integrator's velocity/force work arrays
     total += 2 * n * 3 * 8    # the trajectory frame and the last good state
-    if sys_.has("contact") and not len(sys_.term("contact").nlist.pairs):
-        total += 12 * int(sim.scene.lattice.n_sheet) * 16  # the neighbour list, once built
+    total += sum(t.pending_bytes() for t in sys_.terms)  # e.g. a neighbour list, once built
     return total / max(n, 1), float(total)
 
 

@@ -156,3 +156,20 @@ class Revision:
 
 __all__ = ["ALPHA", "F_INIT", "FTOL_REF", "LN_FIRST", "LN_FLAT", "MODEL", "REVISION_WINDOW",
            "Revision", "fire_evaluations", "time_iteration", "tolerance_factor"]
+
+
+def tolerance_f_init(csv_path) -> float:
+    """F_INIT (gamma a) of the tolerance factor: FIRE converges linearly, n ~ ln(F_INIT/ftol);
+    from the steps at ftol = 1e-3 and 1e-5 (archimedes_tol 1e-4) of docs/accuracy_cost.csv:
+    n3/n5 = (x - ln 1e-3)/(x - ln 1e-5), x = ln F_INIT."""
+    import csv
+
+    steps = {}
+    for row in csv.DictReader(open(csv_path)):
+        if row["study"] == "relax_tol":
+            ftol, atol = (float(v) for v in row["value"].split(","))
+            if atol == 1e-4:
+                steps[ftol] = float(row["steps"])
+    q = steps[1e-3] / steps[1e-5]
+    x = (np.log(1e-3) - q * np.log(1e-5)) / (1.0 - q)
+    return float(np.exp(x))
