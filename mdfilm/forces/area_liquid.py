@@ -47,7 +47,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, cross, edge_vectors,
                          gather_edges, hessian_coo, scatter_block, unit_normal)
-from .base import Decision, LammpsRefusal, present_and_enabled
+from .base import LammpsRefusal, other_model, present_and_enabled
 from ..units import SQRT3
 
 #: Reference (equilateral, a = 1) triangle area
@@ -269,10 +269,8 @@ class AreaLiquid(TriangleTerm):
 
     @classmethod
     def enabled(cls, config):
-        model = config.liquid.model
-        if model != "area":
-            return Decision(False, f"liquid.model = {model!r}: the springs carry the bath")
-        return None
+        return other_model("liquid.model", config.liquid.model, "area",
+                           "the springs carry the bath")
 
     @classmethod
     def decide(cls, scene):

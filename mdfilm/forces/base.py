@@ -61,6 +61,12 @@ def replaced(key: str, model: str, native: str, what: str) -> Decision | None:
     return None if model == native else Decision(False, f"{key} = {model!r} replaces {what}")
 
 
+def other_model(key: str, model: str, native: str, carrier: str) -> Decision | None:
+    """Off when the config's ``key`` names a ``model`` other than the term's ``native`` one
+    (the reason: ``carrier``, what runs instead), else None."""
+    return None if model == native else Decision(False, f"{key} = {model!r}: {carrier}")
+
+
 def present_and_enabled(cls, scene, present: bool, on_reason: str, off_reason: str
                         ) -> Decision:
     """The usual decision: off (``off_reason``) when the scene lacks what the term acts on

@@ -73,6 +73,28 @@ def gravity_omega2(params) -> float:
     return SQRT3 / 2.0 * params.weight_density
 
 
+class GravityTerm(Term):
+    """What the two gravity terms share: ``[physics] gravity`` picks one of them by its
+    :attr:`model` (``"linear"`` or ``"tilted"``), and both bound omega^2 by a particle's flat
+    column (:func:`gravity_omega2`)."""
+
+    internal = False
+    is_gravity = True
+    model: str = ""
+
+    @classmethod
+    def enabled(cls, config):
+        return gravity_enabled(config, cls.model)
+
+    @classmethod
+    def decide(cls, scene):
+        return gravity_decision(scene, cls.model)
+
+    @classmethod
+    def omega2_of(cls, params):
+        return gravity_omega2(params)
+
+
 @nb.njit(cache=True)
 def z_hessian(H, members, kz):
     """``kz[m]`` into the zz block of each member (once per membership)."""
@@ -115,7 +137,7 @@ def _sum_z(pos, members, w):
     return s
 
 
-class GravityLinear(Term):
+class GravityLinear(GravityTerm):
     """Linear (per-particle) gravity.
 
     Parameters
@@ -130,8 +152,7 @@ class GravityLinear(Term):
     """
 
     name = "gravity_linear"
-    internal = False
-    is_gravity = True
+    model = "linear"
 
     def __init__(self, members: np.ndarray, weight_density: float, area=None):
         self.members = np.ascontiguousarray(members, dtype=np.int64)
@@ -145,14 +166,6 @@ class GravityLinear(Term):
         self.uniform = bool(area is None or np.all(self.weight == 1.0))
 
     @classmethod
-    def enabled(cls, config):
-        return gravity_enabled(config, "linear")
-
-    @classmethod
-    def decide(cls, scene):
-        return gravity_decision(scene, "linear")
-
-    @classmethod
     def build(cls, scene):  # every particle, or the sheet's (the paper's variant)
         everyone = scene.config.physics.gravity_on == "interface"
         mesh = scene.mesh
@@ -160,10 +173,6 @@ class GravityLinear(Term):
         if mesh.uniform:
             return cls(members, scene.weight_density)
         return cls(members, scene.weight_density, mesh.vertex_area[members])
-
-    @classmethod
-    def omega2_of(cls, params):
-        return gravity_omega2(params)
 
     @classmethod
     def lammps(cls, scene):

@@ -31,7 +31,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, add_diagonal_blocks, box_lengths, chunk_blocks,
                          edge_vectors, gather_edges, hessian_coo, scatter_block, times_2x2)
-from .base import Decision, LammpsRefusal, present_and_enabled
+from .base import LammpsRefusal, other_model, present_and_enabled
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
 NU = 1.0 / 3.0
@@ -285,10 +285,8 @@ class TensionField(TriangleTerm):
 
     @classmethod
     def enabled(cls, config):
-        model = config.film.model
-        if model != "tension_field":
-            return Decision(False, f"film.model = {model!r}: the sheet bonds carry the film")
-        return None
+        return other_model("film.model", config.film.model, "tension_field",
+                           "the sheet bonds carry the film")
 
     @classmethod
     def decide(cls, scene):

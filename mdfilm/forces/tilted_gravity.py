@@ -15,8 +15,8 @@ import numpy as np
 from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds, min_image
-from .base import LammpsRefusal, Term, virial_args
-from .gravity_linear import gravity_decision, gravity_enabled, gravity_model, gravity_omega2
+from .base import LammpsRefusal, virial_args
+from .gravity_linear import GravityTerm, gravity_model
 
 
 THIRD = 1.0 / 3.0
@@ -117,7 +117,7 @@ def zz_stiffness(pos, box, tris, rg):
     return w
 
 
-class TiltedGravity(Term):
+class TiltedGravity(GravityTerm):
     """Tilted-triangle gravity.
 
     Parameters
@@ -130,8 +130,7 @@ class TiltedGravity(Term):
     """
 
     name = "tilted_gravity"
-    internal = False
-    is_gravity = True
+    model = "tilted"
 
     def __init__(self, triangles: np.ndarray, weight_density: float,
                  area_scale: float = 1.0):
@@ -140,14 +139,6 @@ class TiltedGravity(Term):
         #: largest lumped vertex area over the lattice's sqrt(3)/2 (1 on the lattice): the
         #: omega bound's scale on any other mesh
         self.area_scale = float(area_scale)
-
-    @classmethod
-    def enabled(cls, config):
-        return gravity_enabled(config, "tilted")
-
-    @classmethod
-    def decide(cls, scene):
-        return gravity_decision(scene, "tilted")
 
     @classmethod
     def build(cls, scene):
@@ -163,10 +154,6 @@ class TiltedGravity(Term):
         # triangles per particle, Gershgorin x3 (three vertices) -> 6 * 3 * (sqrt3/4)/9 rho g;
         # the in-plane part is second order in z. Bounded by the linear value sqrt(3)/2 rho g.
         return SQRT3 / 2.0 * weight_density
-
-    @classmethod
-    def omega2_of(cls, params):
-        return gravity_omega2(params)
 
     @classmethod
     def lammps(cls, scene):
