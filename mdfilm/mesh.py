@@ -365,3 +365,21 @@ def mesh_for_config(cfg):
     r2 = xy[:, 0] ** 2 + xy[:, 1] ** 2
     is_sheet = r2 <= (R * (1.0 + 1e-9)) ** 2
     return Mesh.from_triangles(xy, box, tris, is_sheet, film_radius=R, kind="graded")
+
+
+def graded_disc_mesh(half_width: float, film_radius: float, sizes: dict, *, growth: float,
+                     edge_band: tuple[float, float], refine: float = 1.0) -> Mesh:
+    """A graded :class:`Mesh` straight from sizes (any length unit, e.g. ``a``), for studies
+    and tests that build meshes without a config: ``sizes`` holds ``min_spacing``,
+    ``film_spacing``, ``spacing`` and ``edge_spacing``; ``refine`` scales every size and the
+    grading slope ``growth - 1`` together, so ``refine = 0.5`` is the same size field halved
+    everywhere (a mesh-convergence pair)."""
+    from .meshing import graded_periodic_mesh, sheet_mask
+
+    s = {k: v * refine for k, v in sizes.items()}
+    xy, tri, box = graded_periodic_mesh(half_width, film_radius, s["min_spacing"], s["spacing"],
+                                        growth=1.0 + (growth - 1.0) * refine,
+                                        edge_band=edge_band, edge_spacing=s["edge_spacing"],
+                                        film_spacing=s["film_spacing"])
+    return Mesh.from_triangles(xy, box, tri, sheet_mask(xy, film_radius),
+                               film_radius=film_radius, kind="graded")

@@ -29,8 +29,7 @@ import numpy as np  # noqa: E402
 
 from mdfilm.analysis.model_limits import (edge_pull, edge_pull_annulus,  # noqa: E402
                                           perimeter_chord_share)
-from mdfilm.mesh import Mesh  # noqa: E402
-from mdfilm.meshing import graded_periodic_mesh, sheet_mask  # noqa: E402
+from mdfilm.mesh import Mesh, graded_disc_mesh  # noqa: E402
 
 R = 10.0
 SIZES = dict(min_spacing=0.3, film_spacing=0.5, spacing=1.0, edge_spacing=0.3)
@@ -44,12 +43,7 @@ PAIR = 16.0  # half-width of the convergence pair's box
 
 def graded(half_width: float, refine: float = 1.0) -> Mesh:
     """The issue's graded mesh; ``refine`` scales every size and the grading slope."""
-    s = {k: v * refine for k, v in SIZES.items()}
-    xy, tri, box = graded_periodic_mesh(half_width, R, s["min_spacing"], s["spacing"],
-                                        growth=1.0 + (GROWTH - 1.0) * refine, edge_band=BAND,
-                                        edge_spacing=s["edge_spacing"],
-                                        film_spacing=s["film_spacing"])
-    return Mesh.from_triangles(xy, box, tri, sheet_mask(xy, R), film_radius=R, kind="graded")
+    return graded_disc_mesh(half_width, R, SIZES, growth=GROWTH, edge_band=BAND, refine=refine)
 
 
 def chord_term(mesh: Mesh) -> float:

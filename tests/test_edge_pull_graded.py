@@ -19,8 +19,7 @@ import scipy.sparse.linalg as spla
 
 from mdfilm.analysis.model_limits import edge_pull, edge_pull_annulus, perimeter_chord_share
 from mdfilm.lattice import lattice_for_domain
-from mdfilm.mesh import Mesh
-from mdfilm.meshing import graded_periodic_mesh, sheet_mask
+from mdfilm.mesh import Mesh, graded_disc_mesh
 from mdfilm.units import SQRT3
 
 R = 10.0
@@ -35,12 +34,8 @@ TOL = 0.02  # the issue's tolerance
 
 
 def graded(half_width: float, refine: float = 1.0) -> Mesh:
-    s = {k: v * refine for k, v in SIZES.items()}
-    xy, tri, box = graded_periodic_mesh(half_width, R, s["min_spacing"], s["spacing"],
-                                        growth=1.0 + (GROWTH - 1.0) * refine, edge_band=BAND,
-                                        edge_spacing=s["edge_spacing"],
-                                        film_spacing=s["film_spacing"])
-    return Mesh.from_triangles(xy, box, tri, sheet_mask(xy, R), film_radius=R, kind="graded")
+    """The issue's graded mesh; ``refine`` scales every size and the grading slope."""
+    return graded_disc_mesh(half_width, R, SIZES, growth=GROWTH, edge_band=BAND, refine=refine)
 
 
 def chord_term(mesh: Mesh) -> float:
