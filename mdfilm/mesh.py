@@ -219,14 +219,7 @@ def reference_geometry(pos, box, triangles, bonds, hinges) -> dict:
     rest = np.sqrt((d * d).sum(axis=1))
     # cotangent weight per bond: each triangle adds cot(angle opposite) / 2 to its three edges
     nb = len(bonds)
-    bkey = bonds[:, 0] * n + bonds[:, 1]
-    order = np.argsort(bkey)
-    skey = bkey[order]
-
-    def bond_index(u, v):
-        lo, hi = np.minimum(u, v), np.maximum(u, v)
-        return order[np.searchsorted(skey, lo * n + hi)]
-
+    bond_index = bond_lookup(bonds, n)
     bond_cot = np.zeros(nb)
     for (u, v), w in (((1, 2), 0), ((2, 0), 1), ((0, 1), 2)):
         np.add.at(bond_cot, bond_index(triangles[:, u], triangles[:, v]), 0.5 * cot[:, w])
@@ -248,6 +241,19 @@ def reference_geometry(pos, box, triangles, bonds, hinges) -> dict:
     return {"rest_length": rest, "bond_cot": bond_cot, "triangle_area": area,
             "triangle_cot": cot, "vertex_area": vertex_area, "hinge_weight": hinge_weight,
             "local_spacing": local}
+
+
+def bond_lookup(bonds: np.ndarray, n: int):
+    """A function (u, v) -> index in ``bonds`` (nb, 2) of the bond joining ``u`` and ``v``
+    (arrays, either order; ``n`` the particle count)."""
+    key = np.minimum(bonds[:, 0], bonds[:, 1]) * n + np.maximum(bonds[:, 0], bonds[:, 1])
+    order = np.argsort(key)
+    skey = key[order]
+
+    def find(u, v):
+        return order[np.searchsorted(skey, np.minimum(u, v) * n + np.maximum(u, v))]
+
+    return find
 
 
 def _triangle_index(triangles, n):

@@ -265,15 +265,9 @@ def hinge_height(mesh) -> np.ndarray:
     h = mesh.hinges
     if len(h) == 0:
         return np.zeros(0)
-    e2 = mesh.rest_length[_bond_index(mesh, h[:, 1], h[:, 2])] ** 2
+    from ..mesh import bond_lookup
+
+    e2 = mesh.rest_length[bond_lookup(mesh.bonds, mesh.n)(h[:, 1], h[:, 2])] ** 2
     pair_area = e2 / mesh.hinge_weight  # hinge_weight = |e|^2 / (A_1 + A_2)
     return pair_area / np.sqrt(e2)
 
-
-def _bond_index(mesh, u, v):
-    n = mesh.n
-    b = mesh.bonds
-    key = np.minimum(b[:, 0], b[:, 1]) * n + np.maximum(b[:, 0], b[:, 1])
-    order = np.argsort(key)
-    q = np.minimum(u, v) * n + np.maximum(u, v)
-    return order[np.searchsorted(key[order], q)]
