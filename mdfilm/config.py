@@ -244,6 +244,10 @@ class Physics:
     contact_cutoff: float = 1.0  #: r_c [a], in (1/sqrt3, sqrt3)
     contact_strength: float = 20.0  #: K_c [gamma a]
     contact_skin: float = 0.3  #: Verlet skin [a]
+    #: the "auto" | "on" | "off" switches registered terms declare for themselves
+    #: (``Term.physics_switch``), as sorted ``(key, value)`` pairs; read with
+    #: :func:`mdfilm.forces.switch_value`, written flat by :meth:`Config.to_dict`
+    switches: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -260,8 +264,15 @@ class Protocol:
     relax_ftol: float = 1e-5  #: FIRE tolerance on the largest force [gamma a]
     relax_max_iter: int = 200_000  #: FIRE iteration cap per depth
     archimedes_tol: float = 1e-4  #: FIRE also requires |F - rho g V|/F below this
-    preconditioner: str = "none"  #: "none" | "block_jacobi" (experimental: quasi-static FIRE masses)
-    solver: str = "fire"  #: quasi-static relaxation: "fire" | "newton" (mdfilm.newton)
+    #: quasi-static FIRE masses: "none" | "block_jacobi" (3x3 blocks of the stiffness, rebuilt
+    #: every 100 iterations) | "frozen" (the same, built once per relaxation and kept)
+    preconditioner: str = "none"
+    #: quasi-static relaxation: "fire" | "newton" (mdfilm.newton) | "sequenced" (FIRE, each
+    #: relaxation started from coarser lattices' equilibria: mdfilm.sequencing)
+    solver: str = "fire"
+    #: solver = "sequenced": coarse lattices (spacing 2a, 4a, ...), or "auto" (as many as keep
+    #: the probe >= 2 and the film >= 5 of the coarsest spacings, at most 3)
+    levels: int | str = AUTO
     #: the Newton solver's preconditioner: "amg" (a V-cycle on the stiff Hessian) | "jacobi"
     #: (its 3x3 diagonal blocks)
     newton_preconditioner: str = "amg"
@@ -583,8 +594,9 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "relax_ftol": _number("force tolerance in reduced units gamma a", lo=0),
         "relax_max_iter": _integer("iterations", lo=1, hi=MAX_COUNT),
         "archimedes_tol": _number("relative residual", lo=0),
-        "preconditioner": _choice("block_jacobi", "none"),
-        "solver": _choice("fire", "newton"),
+        "preconditioner": _choice("block_jacobi", "frozen", "none"),
+        "solver": _choice("fire", "newton", "sequenced"),
+        "levels": _integer("coarse levels", lo=0, hi=8, auto=True),
         "newton_preconditioner": _choice("amg", "jacobi"),
         "record_every": _integer("steps", lo=1, hi=MAX_COUNT, auto=True),
         "imperfection": _number("amplitude in reduced units of a", lo=0, lo_open=False),
@@ -612,9 +624,20 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
 }
 
 
+def _term_switches() -> dict:
+    """``[physics]`` key -> class of the switches registered terms declare."""
+    from .forces import physics_switches
+
+    return physics_switches()
+
+
+_SWITCH = _choice("auto", "on", "off")
+
+
 def _check_tables_match() -> None:  # import-time sanity: checks and dataclasses agree
     for t, cls in TABLES.items():
-        names = [f.name for f in dataclasses.fields(cls)]
+        # Physics.switches is not a key: the term-declared switches' values
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "switches"]
         assert names == list(CHECKS[t]), (t, names, list(CHECKS[t]))
 
 
@@ -656,7 +679,9 @@ class Config:
         decides), so the dict can be written as TOML, JSON or HDF5 attributes, and
         ``parse_config(cfg.to_dict()) == cfg``.
         """
-        return {t: dataclasses.asdict(getattr(self, t)) for t in TABLES}
+        d = {t: dataclasses.asdict(getattr(self, t)) for t in TABLES}
+        d["physics"].update(dict(d["physics"].pop("switches")))
+        return d
 
     def identity(self) -> dict[str, dict[str, Any]]:
         """:meth:`to_dict` less the keys that cannot change this config's run: on the uniform
@@ -829,6 +854,8 @@ def _check_names(data: Mapping[str, Any], source: str | None) -> None:
         for k, v in body.items():
             if k in CHECKS[t]:
                 continue
+            if t == "physics" and k in _term_switches():
+                continue
             close = difflib.get_close_matches(str(k), list(CHECKS[t]), n=1, cutoff=0.6)
             owners = _owners(str(k), t)
             if close:
@@ -875,6 +902,15 @@ def parse_config(data: Mapping[str, Any], source: str | None = None) -> Config:
             except _Bad as b:
                 raise ConfigError(f"{t}.{k}", body[k], b.expected, problem=b.problem,
                                   hint=b.hint, source=source) from None
+        if t == "physics":
+            sw = {}
+            for k in sorted(set(body) & set(_term_switches())):
+                try:
+                    sw[k] = _SWITCH(body[k])
+                except _Bad as b:
+                    raise ConfigError(f"{t}.{k}", body[k], b.expected, problem=b.problem,
+                                      hint=b.hint, source=source) from None
+            values["switches"] = tuple(sw.items())
         tables[t] = cls(**values)
 
     cfg = Config(**tables, source=source, preset_filled=filled)
@@ -977,6 +1013,7 @@ def _check_consistency(cfg: Config) -> list[str]:
     """Raise on contradictions between values; return the warnings."""
     _check_lattice(cfg)
     _check_depths_and_dt(cfg)
+    _check_solver(cfg)
     warn: list[str] = []
     _warn_resolution(cfg, warn)
     _warn_validity(cfg, warn)
@@ -1084,6 +1121,25 @@ def time_step(integrator: Integrator, omega_max: float, source=None
     return dt, limit, (f"warning: integrator.dt = {dt:.4g} tau: omega_max dt = "
                        f"{omega_max * dt:.3g} >= 2, beyond velocity Verlet's stability limit "
                        f"{limit:.4g} tau (allowed by integrator.allow_unstable_dt)")
+
+
+def _check_solver(cfg: Config) -> None:
+    """``solver = "sequenced"``: a uniform lattice, and levels that keep the probe and the film
+    resolved on the coarsest (:func:`mdfilm.sequencing.feasible_levels`)."""
+    err, p = _err(cfg), cfg.protocol
+    if p.solver != "sequenced":
+        return
+    if cfg.domain.mesh != "lattice":
+        raise err("protocol.solver", p.solver, 'a uniform lattice (domain.mesh = "lattice")',
+                  "grid sequencing coarsens the lattice; a graded mesh is already coarse far "
+                  'from the probe: use solver = "fire"')
+    from .sequencing import feasible_levels
+
+    n = feasible_levels(cfg)
+    if p.levels != AUTO and int(p.levels) > n:
+        raise err("protocol.levels", p.levels,
+                  f"at most {n} for this scene (a coarse level keeps indenter.radius >= 2 and "
+                  "film.radius >= 5 of its spacings)", 'use levels = "auto"')
 
 
 def _check_depths_and_dt(cfg: Config) -> None:

@@ -72,6 +72,34 @@ class RelaxResult:
     converged: bool
 
 
+def penetration(indenter, pos: np.ndarray) -> float:
+    """How deep the deepest particle of ``pos`` (N, 3) sits inside the probe (a) at its
+    current depth; infinite when a particle inside it is above its centre: the sphere has
+    passed it, and the penalty would push it up and out through the top."""
+    d = pos - np.array([indenter.cx, indenter.cy, indenter.cz])
+    r = np.sqrt(np.einsum("ij,ij->i", d, d))
+    inside = r < indenter.radius
+    if (inside & (d[:, 2] > 0.0)).any():
+        return float("inf")
+    return float(max(0.0, indenter.radius - r.min()))
+
+
+#: ``[protocol] solver`` -> ``"module:class"`` of its relaxation strategy (``cls(sim)`` with
+#: ``relax``/``resume``, see :class:`FireRelax`), imported when first used (Newton's pulls in
+#: pyamg)
+SOLVERS = {"fire": "mdfilm.protocols:FireRelax",
+           "newton": "mdfilm.newton:NewtonStrategy",
+           "sequenced": "mdfilm.sequencing:SequencedRelax"}
+
+
+def solver_class(name: str):
+    """The relaxation strategy class of ``[protocol] solver = name``."""
+    import importlib
+
+    module, cls = SOLVERS[name].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
 class ProbeProtocol:
     """Drives the probe of a :class:`~mdfilm.simulation.Simulation` (``sim``) between depths."""
 
@@ -93,9 +121,10 @@ class ProbeProtocol:
 
 # ---------------------------------------------------------------------------------- relaxing
 class FireRelax:
-    """Relaxation strategy: FIRE on the simulation's constrained forces (block-Jacobi
-    preconditioned with ``protocol.preconditioner = "block_jacobi"``), stopping on the largest
-    force and on Archimedes' balance.
+    """Relaxation strategy: FIRE on the simulation's constrained forces, stopping on the
+    largest force and on Archimedes' balance. ``[protocol] preconditioner``: "none" (one mass
+    for every particle), "block_jacobi" (3x3 masses from the stiffness, rebuilt every 100
+    iterations) or "frozen" (the same masses built once per relaxation and kept).
 
     Mid-depth checkpoints: the minimiser's ``progress`` calls are offered to the simulation
     with ``ctx`` (the caller's ``mid_*`` entries, where in the protocol this relaxation is)
@@ -106,9 +135,10 @@ class FireRelax:
         self.sim = sim
         self.ctx: dict = {}
         system, p = sim.system, sim.cfg.protocol
-        if p.preconditioner == "block_jacobi":
+        if p.preconditioner in ("block_jacobi", "frozen"):
+            every = None if p.preconditioner == "frozen" else 100
             self.fire = PreconditionedFIRE(sim.forces, system, system.pos, ftol=p.relax_ftol,
-                                           max_iter=p.relax_max_iter,
+                                           max_iter=p.relax_max_iter, rebuild_every=every,
                                            extra_stop=self._archimedes_ok,
                                            progress=self._offer)
         else:
@@ -171,19 +201,20 @@ class FireRelax:
 class QuasiStatic(ProbeProtocol):
     """At each depth, relax to equilibrium, warm-started by a secant predictor.
 
-    ``relax``: the relaxation strategy's class (``cls(sim)`` has ``relax(depth, prediction,
-    ctx) -> RelaxResult`` and ``resume(mid) -> RelaxResult``, ``ctx`` and ``mid`` the
-    ``mid_*`` entries of a mid-depth checkpoint), :class:`FireRelax` by default."""
+    The relaxation is the simulation's strategy (:attr:`Simulation.relaxer
+    <mdfilm.simulation.Simulation.relaxer>`: ``relax(depth, prediction, ctx) -> RelaxResult``
+    and ``resume(mid) -> RelaxResult``, ``ctx`` and ``mid`` the ``mid_*`` entries of a
+    mid-depth checkpoint), :class:`FireRelax` unless ``[protocol] solver`` names another."""
 
-    def __init__(self, sim, relax=FireRelax):
+    def __init__(self, sim):
         super().__init__(sim)
-        self.relax_class = relax
-        self.solver = None
         self.prev_eq: tuple[np.ndarray, float] | None = None  # last equilibrium, its depth
         self.last: RelaxResult | None = None
 
-    def start(self) -> None:
-        self.solver = self.relax_class(self.sim)
+    @property
+    def solver(self):
+        """The simulation's relaxation strategy (one for the flat start and every depth)."""
+        return self.sim.relaxer
 
     def advance(self, target: float) -> Record:
         """Move the probe to ``target`` and relax.
@@ -267,24 +298,21 @@ class QuasiStatic(ProbeProtocol):
         return res.n_iter
 
     def _penetration(self, pos: np.ndarray) -> float:
-        """How deep the deepest particle sits inside the probe (a); infinite when a particle
-        inside it is above its centre: the sphere has passed it, and the penalty would push
-        it up and out through the top."""
-        ind = self.sim.indenter
-        d = pos - np.array([ind.cx, ind.cy, ind.cz])
-        r = np.sqrt(np.einsum("ij,ij->i", d, d))
-        inside = r < ind.radius
-        if (inside & (d[:, 2] > 0.0)).any():
-            return float("inf")
-        return float(max(0.0, ind.radius - r.min()))
+        """:func:`penetration` of ``pos`` at the probe's current depth."""
+        return penetration(self.sim.indenter, pos)
 
     def state(self) -> dict:
-        if self.prev_eq is None:
-            return {}
-        # the predictor's previous equilibrium
-        return {"prev_eq_pos": self.prev_eq[0].copy(), "prev_eq_depth": float(self.prev_eq[1])}
+        # the relaxation strategy's own state (a sequenced solver's coarse levels), and the
+        # predictor's previous equilibrium
+        st = dict(self.solver.state()) if hasattr(self.solver, "state") else {}
+        if self.prev_eq is not None:
+            st.update({"prev_eq_pos": self.prev_eq[0].copy(),
+                       "prev_eq_depth": float(self.prev_eq[1])})
+        return st
 
     def restore(self, st: dict) -> None:
+        if hasattr(self.solver, "restore"):
+            self.solver.restore(st)
         if "prev_eq_pos" in st:
             self.prev_eq = (np.array(st["prev_eq_pos"], dtype=np.float64),
                             float(st["prev_eq_depth"]))

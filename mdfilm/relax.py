@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .integrate import FireResult, FireSchedule, _axpy
+from .integrate import PROGRESS_EVERY, FireResult, FireSchedule, _axpy
 from .precondition import block_jacobi
 
 
@@ -60,8 +60,10 @@ def _md(pos, vel, f, pinv, dt, alpha, dnorm):
 
 
 class PreconditionedFIRE:
-    """FIRE 2.0 with block-Jacobi masses, rebuilt at every :meth:`minimize` call (and every
-    ``rebuild_every`` iterations, as the geometry changes).
+    """FIRE 2.0 with block-Jacobi masses, built at every :meth:`minimize` call and rebuilt
+    every ``rebuild_every`` iterations as the geometry changes, or, with ``rebuild_every =
+    None``, frozen for the call (built after its first force evaluation, so that they know
+    the probe's contact; rebuilt only when new contact pairs appear).
 
     Parameters
     ----------
@@ -91,7 +93,7 @@ class PreconditionedFIRE:
         self.n_delay, self.f_inc, self.f_dec = int(n_delay), float(f_inc), float(f_dec)
         self.alpha0, self.f_alpha = float(alpha0), float(f_alpha)
         self.n_neg_max = int(n_neg_max)
-        self.rebuild_every = int(rebuild_every)
+        self.rebuild_every = None if rebuild_every is None else int(rebuild_every)
         self.extra_stop = extra_stop
         self.total_iter = 0
 
@@ -104,15 +106,17 @@ class PreconditionedFIRE:
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0
         sched = FireSchedule(self)
-        if resume is None:
+        if resume is not None:  # the snapshot was taken right after a rebuild
+            vel[:] = resume["vel"]
+            sched.restore(resume)
+        if resume is None and self.rebuild_every is not None:
             pinv = block_jacobi(self.system, pos)
             n_builds = self._n_builds()
             energy = self.force_fn(pos, f)
-        else:  # the snapshot was taken right after a rebuild: forces first, as there
-            vel[:] = resume["vel"]
-            sched.restore(resume)
+        else:  # forces first: the masses then know the probe's contact (its reaction)
             energy = self.force_fn(pos, f)
-            pinv = block_jacobi(self.system, pos)
+            frozen = resume is not None and "pinv" in resume
+            pinv = np.array(resume["pinv"]) if frozen else block_jacobi(self.system, pos)
             n_builds = self._n_builds()
         p, d2, fmax2 = _stats(vel, f, pinv)
         it = 0 if resume is None else int(resume["it"])
@@ -129,13 +133,20 @@ class PreconditionedFIRE:
             energy = self.force_fn(pos, f)
             it += 1
             nb = self._n_builds()
-            if it % self.rebuild_every == 0 or nb != n_builds:
+            periodic = self.rebuild_every is not None and it % self.rebuild_every == 0
+            if periodic or nb != n_builds:
                 # geometry changed, or new contact pairs appeared: a pair meeting a particle
                 # whose mass does not know its stiffness would be integrated unstably
                 pinv = block_jacobi(self.system, pos)
                 n_builds = nb
             p, d2, fmax2 = _stats(vel, f, pinv)
-            if self.progress is not None and it % self.rebuild_every == 0:
+            if self.progress is None:
+                continue
+            if periodic:
                 self.progress(lambda: {"vel": vel.copy(), "it": it, **sched.state()})
+            elif self.rebuild_every is None and it % PROGRESS_EVERY == 0:
+                # frozen masses: they are part of the loop's state
+                self.progress(lambda: {"vel": vel.copy(), "it": it, "pinv": pinv.copy(),
+                                       **sched.state()})
         self.total_iter += it
         return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)

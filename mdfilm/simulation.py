@@ -30,7 +30,7 @@ from .forces import probe_of
 from .forces._kernels import SQRT3
 from .integrate import Langevin
 from .protocols import (GUARD_EVERY, MAX_MOVE, MAX_PENETRATION, Dynamic,  # noqa: F401
-                        FireRelax, QuasiStatic, Record)
+                        QuasiStatic, Record, solver_class)
 from .scene import Scene
 from .system import System
 
@@ -169,8 +169,8 @@ class Simulation(_Guards):
     relax : class, optional
         The quasi-static relaxation strategy (``relax(sim)`` with ``relax(depth, prediction,
         ctx) -> RelaxResult`` and ``resume(mid) -> RelaxResult``, see
-        :mod:`mdfilm.protocols`); by default the one
-        ``[protocol] solver`` names: FIRE, or Newton (:class:`mdfilm.newton.NewtonStrategy`).
+        :mod:`mdfilm.protocols`); by default the one ``[protocol] solver`` names
+        (:data:`mdfilm.protocols.SOLVERS`).
     """
 
     def __init__(self, scene: Scene, system: System | None = None, log=None,
@@ -203,14 +203,9 @@ class Simulation(_Guards):
         load = scene.depth_schedule()
         self.schedule = np.concatenate([load, load[::-1][1:]]) if p.unload else load
         self.n_load = len(load)
-        if relax is None:
-            relax = FireRelax
-            if p.solver == "newton":
-                from .newton import NewtonStrategy
-
-                relax = NewtonStrategy
-        self.relax_class = relax
-        self.protocol = Dynamic(self) if p.mode == "dynamic" else QuasiStatic(self, relax)
+        self.relax_class = solver_class(p.solver) if relax is None else relax
+        self._relaxer = None
+        self.protocol = Dynamic(self) if p.mode == "dynamic" else QuasiStatic(self)
         self.last_good: dict = {}   # the state after the last record that passed the guards
         self._n_eval = 0            # constrained force evaluations (guard cadence)
         self._guard_ref = None      # positions at the last motion guard
@@ -290,26 +285,37 @@ class Simulation(_Guards):
         mid, self._mid = self._mid, {}
         return mid
 
-    def relax_flat(self) -> None:
+    @property
+    def relaxer(self):
+        """The quasi-static relaxation strategy (an instance of :attr:`relax_class`), one for
+        the flat start and every depth; built when first used."""
+        if self._relaxer is None:
+            self._relaxer = self.relax_class(self)
+        return self._relaxer
+
+    def relax_to_flat(self) -> None:
         """Relax the flat start (the liquid's tension stretches the sheet by ~(1-nu)gamma/Y)
-        with the indenter just touching, then seed the imperfection."""
-        solver = self.relax_class(self)
+        with the indenter just touching; marks the simulation relaxed."""
         mid = self.take_mid("flat")
         if mid is None:
-            res = solver.relax(0.0, self.system.pos.copy(), ctx={"mid_kind": "flat"})
+            res = self.relaxer.relax(0.0, self.system.pos.copy(), ctx={"mid_kind": "flat"})
         else:  # a mid-depth checkpoint of the flat relaxation: finish it
-            res = solver.resume(mid)
+            res = self.relaxer.resume(mid)
         self.step += res.n_iter
         self.time += res.n_iter
         self.log(f"flat relaxation: {res.n_iter} iterations, max force {res.fmax:.2e} "
                  f"(converged: {res.converged})")
+        self.relaxed = True
+        self.phase = "load"
+
+    def relax_flat(self) -> None:
+        """:meth:`relax_to_flat`, then seed the imperfection."""
+        self.relax_to_flat()
         amp = self.cfg.protocol.imperfection
         if amp > 0:
             rng = np.random.default_rng(self.cfg.integrator.seed)
             sheet = self.scene.lattice.is_sheet
             self.system.pos[sheet, 2] += amp * rng.standard_normal(int(sheet.sum()))
-        self.relaxed = True
-        self.phase = "load"
 
     def run(self, on_record=None, on_checkpoint=None, checkpoint_every: float | None = None,
             stop_after: int | None = None) -> list[Record]:

@@ -20,7 +20,9 @@ the evaluation counts are comparable between runs).
         --lca 2 3 4.24 6 --dmin 0.3 --dmax 0.9 --n-depths 3     # N-scaling, shallow depths
 
 Solvers (``--solvers``): ``fire``, ``newton`` (AMG-preconditioned), ``newton-jacobi``
-(``[protocol] newton_preconditioner = "jacobi"``).
+(``[protocol] newton_preconditioner = "jacobi"``), ``sequenced`` (grid sequencing,
+``levels = "auto"``; its coarse levels' evaluations are in ``coarse_evals``), ``fire-frozen``
+(``preconditioner = "frozen"``).
 
 Writes ``OUT/solver_scaling.csv`` (one row per solver and depth), ``OUT/solver_scaling.json``
 (per scene and solver: totals, medians, force agreement) and ``OUT/solver_scaling.md``.
@@ -61,7 +63,9 @@ def scene_config(lca: float, gY: float = 1e-3, R_lc: float = 8.0, eps: float = 8
 #: the solvers compared, as ``[protocol]`` settings
 SOLVERS = {"fire": {"solver": "fire"},
            "newton": {"solver": "newton"},
-           "newton-jacobi": {"solver": "newton", "newton_preconditioner": "jacobi"}}
+           "newton-jacobi": {"solver": "newton", "newton_preconditioner": "jacobi"},
+           "sequenced": {"solver": "sequenced"},
+           "fire-frozen": {"solver": "fire", "preconditioner": "frozen"}}
 
 
 def run_one(d: dict, solver: str, log=print) -> dict:
@@ -83,6 +87,8 @@ def run_one(d: dict, solver: str, log=print) -> dict:
     t0 = time.perf_counter()
     sim.relax_flat()
     t_flat = time.perf_counter() - t0
+    flat_evals = int(sim.step)
+    flat_coarse = int(getattr(sim.relaxer, "evaluations", 0))
     t_last[0] = time.perf_counter()
     recs = sim.run(on_record=on_record)
     return {"solver": solver, "n": int(sim.system.n), "depth": [r.depth for r in recs],
@@ -90,12 +96,25 @@ def run_one(d: dict, solver: str, log=print) -> dict:
             # total energy (gamma a^2): which of two solvers' different equilibria is lower
             "energy": [float(sum(r.energies.values())) for r in recs],
             "wall": walls, "converged": [bool(r.converged) for r in recs],
-            "flat_wall": t_flat, "fallbacks": sum("falling back" in m for m in lines),
+            "flat_wall": t_flat, "flat_evals": flat_evals, "flat_coarse_evals": flat_coarse,
+            # sequenced: every coarser level's evaluations (flat start included), unweighted
+            "coarse_evals": int(getattr(sim.relaxer, "evaluations", 0)),
+            "coarse_n": [int(n) for n in _coarse_sizes(sim)],
+            "fallbacks": sum("falling back" in m for m in lines),
             # the 1/5/15-minute load averages at the end: wall times are comparable only at
             # equal load (evaluation counts are not affected)
             "load": list(os.getloadavg()),
             "lcurv_a": scene.config.curvature_length / scene.units.length,
             "log": [m for m in lines if m.startswith(("newton", "fire fallback"))]}
+
+
+def _coarse_sizes(sim) -> list:
+    """Particle counts of a sequenced simulation's coarse levels, finest first."""
+    out, r = [], sim.relaxer
+    while hasattr(r, "coarse"):
+        out.append(r.coarse.system.n)
+        r = r.coarse.relaxer
+    return out
 
 
 def summarise(runs: dict) -> dict:
@@ -106,6 +125,8 @@ def summarise(runs: dict) -> dict:
         out[s] = {"n": r["n"], "evals_total": int(sum(r["n_iter"])),
                   "evals_median": float(np.median(r["n_iter"])),
                   "wall_total": float(sum(r["wall"])), "fallbacks": r["fallbacks"],
+                  "flat_evals": r.get("flat_evals"), "flat_wall": r.get("flat_wall"),
+                  "coarse_evals": r.get("coarse_evals"), "coarse_n": r.get("coarse_n"),
                   "all_converged": all(r["converged"]), "load": r.get("load")}
     if "fire" in runs:
         f = np.array(runs["fire"]["force"])
