@@ -424,9 +424,10 @@ def format_table(records: list[dict]) -> str:
         for k in r.get("terms", {}):
             if k not in names:
                 names.append(k)
-    short = {"stretch": "stretch", "bending": "bend", "liquid_springs": "liquid",
-             "gravity_linear": "grav", "tilted_gravity": "tilt", "contact": "contact",
-             "indenter": "indent"}
+    from .forces import TERMS
+
+    # each term's own column label (Term.label), else its name
+    short = {k: TERMS[k].label or k for k in names if k in TERMS}
     head = (f"{'N':>9} {'thr':>3} {'dtype':>7} {'Mp-steps/s':>10} {'ns/p-step':>9} "
             f"{'forces':>7} {'integr':>7} " + " ".join(f"{short.get(k, k)[:7]:>7}"
                                                       for k in names) + f" {'B/p':>6}")

@@ -67,6 +67,16 @@ def other_model(key: str, model: str, native: str, carrier: str) -> Decision | N
     return None if model == native else Decision(False, f"{key} = {model!r}: {carrier}")
 
 
+def switch_value(config, key: str) -> str:
+    """The value of the ``[physics] key`` switch in ``config``: the ``[physics]`` table's own
+    field of that name, else its ``switches`` mapping (the switches terms declare,
+    :attr:`Term.physics_switch`), else ``"auto"``."""
+    phy = config.physics
+    if hasattr(phy, key):
+        return getattr(phy, key)
+    return dict(getattr(phy, "switches", None) or {}).get(key, "auto")
+
+
 def present_and_enabled(cls, scene, present: bool, on_reason: str, off_reason: str
                         ) -> Decision:
     """The usual decision: off (``off_reason``) when the scene lacks what the term acts on
@@ -101,6 +111,34 @@ class LammpsPart:
     energy: str | None = None
 
 
+@dataclass(frozen=True)
+class StencilSlot:
+    """How the fused lattice stencil (:mod:`mdfilm.forces.stencil`) evaluates a term: the
+    term's class declares it as :attr:`Term.stencil`.
+
+    ``kind``: the stencil pass that evaluates it, one of
+    :data:`mdfilm.forces.stencil.kernels.KINDS` (each a formula the stencil gathers: a
+    rest-length spring per lattice bond, a zero-rest-length spring, a hinge, a per-particle
+    height spring, a sphere's push, a tilted triangle's weight; or ``"site"``, any
+    per-particle function). ``params``: the names of the term's attributes that hold the
+    pass's parameters, in the pass's order (read at every evaluation, so a term may change
+    them between calls). ``topology``: the attribute holding what the term acts on (its
+    bonds, hinges, members or triangles), checked against the lattice when the plan is built
+    and watched for replacement. ``site`` (kind ``"site"`` only): an ``@njit`` function
+    ``site(x, y, z, w, p) -> (e, fx, fy, fz)`` of one particle's position, its weight ``w``
+    (how many times it is listed in ``topology``, never 0) and the parameter vector ``p``
+    (``params``' values, float64), returning its energy and force.
+
+    Only the class that declares the slot is fused: a subclass (which may change the physics)
+    runs on its own scatter kernel unless it declares a slot of its own.
+    """
+
+    kind: str
+    params: tuple = ()
+    topology: str | None = None
+    site: object = None
+
+
 class Term:
     """Base class of the force terms.
 
@@ -116,6 +154,15 @@ class Term:
     is_gravity: ClassVar[bool] = False
     #: True for the probe: its ``depth`` the protocols move, its ``reaction`` the measured force
     is_probe: ClassVar[bool] = False
+    #: How the fused lattice stencil evaluates the term (:class:`StencilSlot`), or None: the
+    #: term runs on its own scatter kernel (:meth:`compute`) only
+    stencil: ClassVar[StencilSlot | None] = None
+    #: The ``[physics]`` key of an ``"auto" | "on" | "off"`` switch the term declares for
+    #: itself (read by :func:`switch_value`), or None
+    physics_switch: ClassVar[str | None] = None
+    #: Column label of the term in tables (the benchmark's), at most 7 characters; default the
+    #: name
+    label: ClassVar[str | None] = None
 
     # -- the scene's questions (classmethods: asked before the term exists) ---------------
     @classmethod

@@ -14,7 +14,7 @@ from numba import prange
 
 from ._hessian import EMPTY
 from ._kernels import SQRT3, add_block, chunk_bounds, cross, pair_vector
-from .base import Decision, LammpsPart, Term, forced, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, forced, virial_args
 
 
 @nb.njit(inline="always", cache=True)
@@ -169,6 +169,9 @@ class Bending(Term):
     """
 
     name = "bending"
+    #: fused by the lattice stencil's 'hinge' pass
+    stencil = StencilSlot("hinge", params=("C",), topology="hinges")
+    label = "bend"
     internal = True
 
     def __init__(self, hinges: np.ndarray, bending_modulus: float, weight=None,

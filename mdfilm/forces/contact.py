@@ -86,6 +86,7 @@ class Contact(Term):
     """
 
     name = "contact"
+    label = "contact"
     internal = True
 
     def __init__(self, members, excluded_bonds, box, strength: float, cutoff: float,

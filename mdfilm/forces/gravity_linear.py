@@ -14,7 +14,7 @@ import numpy as np
 from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds
-from .base import Decision, LammpsPart, Term, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, virial_args
 
 #: Largest slope linear gravity is chosen for (``[physics] gravity = "auto"``): it over-weights
 #: a tilted element by ``1/cos(theta) - 1 ~ theta^2/2``, 0.5 % at this slope
@@ -152,6 +152,9 @@ class GravityLinear(GravityTerm):
     """
 
     name = "gravity_linear"
+    #: fused by the lattice stencil's 'height_spring' pass
+    stencil = StencilSlot("height_spring", params=("kg",), topology="members")
+    label = "grav"
     model = "linear"
 
     def __init__(self, members: np.ndarray, weight_density: float, area=None):

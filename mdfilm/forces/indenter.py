@@ -15,7 +15,7 @@ from numba import prange
 
 from ._hessian import block_triplets
 from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
-from .base import Decision, LammpsPart, Term, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, virial_args
 
 #: Smallest contact radius of the sphere, in units of a (see
 #: :meth:`mdfilm.scene.SceneParameters.from_config`: a narrower sphere slips through the mesh)
@@ -113,6 +113,9 @@ class Indenter(Term):
     """
 
     name = "indenter"
+    #: fused by the lattice stencil's 'sphere' pass
+    stencil = StencilSlot("sphere", params=("cx", "cy", "cz", "radius", "stiffness"))
+    label = "indent"
     internal = False
     is_probe = True
 

@@ -17,7 +17,7 @@ import numpy as np
 from ._bonds import bond_kernel, liquid_bond  # noqa: F401  (liquid_bond: the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import LammpsPart, Term, present_and_enabled, replaced, virial_args
+from .base import LammpsPart, StencilSlot, Term, present_and_enabled, replaced, virial_args
 
 
 class LiquidSprings(Term):
@@ -35,6 +35,9 @@ class LiquidSprings(Term):
     """
 
     name = "liquid_springs"
+    #: fused by the lattice stencil's 'zero_spring' pass
+    stencil = StencilSlot("zero_spring", params=("k",), topology="bonds")
+    label = "liquid"
     internal = True
 
     def __init__(self, bonds: np.ndarray, surface_tension: float = 1.0, weight=None):

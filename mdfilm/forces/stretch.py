@@ -12,7 +12,8 @@ import numpy as np
 from ._bonds import bond_kernel, stretch_bond  # noqa: F401  (stretch_bond: the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import Decision, LammpsPart, Term, present_and_enabled, replaced, virial_args
+from .base import (Decision, LammpsPart, StencilSlot, Term, present_and_enabled, replaced,
+                   virial_args)
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
@@ -38,6 +39,8 @@ class Stretch(Term):
     """
 
     name = "stretch"
+    #: fused by the lattice stencil's 'spring' pass
+    stencil = StencilSlot("spring", params=("k", "rest_length"), topology="bonds")
     internal = True
 
     def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length=1.0):

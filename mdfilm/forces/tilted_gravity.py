@@ -15,7 +15,7 @@ import numpy as np
 from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds, min_image
-from .base import LammpsRefusal, virial_args
+from .base import LammpsRefusal, StencilSlot, virial_args
 from .gravity_linear import GravityTerm, gravity_model
 
 
@@ -130,6 +130,10 @@ class TiltedGravity(GravityTerm):
     """
 
     name = "tilted_gravity"
+    #: fused by the lattice stencil's 'tilted_triangle' pass
+    stencil = StencilSlot("tilted_triangle", params=("weight_density",),
+                          topology="triangles")
+    label = "tilt"
     model = "tilted"
 
     def __init__(self, triangles: np.ndarray, weight_density: float,

@@ -70,6 +70,8 @@ kernels, which remain the reference implementation (and the virial path).
 """
 from __future__ import annotations
 
+import types
+
 import numba as nb
 import numpy as np
 from numba import prange
@@ -129,6 +131,25 @@ IC_CX, IC_CY, IC_CZ, IC_RADIUS, IC_K = range(5)
 #: per-chunk accumulator slots (a 16-double row per chunk, 128 bytes: no false sharing)
 A_GRAVITY, A_INDENTER, A_RX, A_RY, A_RZ = range(5)
 N_ACC = 16
+
+#: The passes a term can be fused into (its :attr:`~mdfilm.forces.base.Term.stencil` names one
+#: by its ``kind``), each a formula these kernels gather: ``kind -> (the parameter-record
+#: slots its parameters go to, in order; its energy slot)``. ``"spring"``: a rest-length
+#: spring on lattice bonds (bond type :data:`BT_STRETCH`); ``"zero_spring"``: a zero-rest-length
+#: spring on lattice bonds (:data:`BT_LIQUID`, and the all-liquid runs); ``"hinge"``: the
+#: hinge energy on pairs of lattice triangles; ``"height_spring"``: ``k w z^2 / 2`` per listed
+#: particle; ``"sphere"``: a sphere's push (its reaction is the term's ``reaction``);
+#: ``"tilted_triangle"``: the weight of lattice triangles by their projected area and mean
+#: height. :data:`SITE` is the open one: any per-particle function (:func:`fused_with_sites`).
+KINDS = {
+    "spring": ((P_KS, P_R0), E_STRETCH),
+    "zero_spring": ((P_KL,), E_LIQUID),
+    "hinge": ((P_CB,), E_BENDING),
+    "height_spring": ((P_KG,), E_GRAVITY),
+    "sphere": ((P_CX, P_CY, P_CZ, P_RADIUS, P_K), E_INDENTER),
+    "tilted_triangle": ((P_RHO_G,), E_TILTED),
+}
+SITE = "site"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -731,15 +752,82 @@ def _bend_row(X, NU, ND, GU, GD, HM, trow, bc0, bc1, q, ny, nx, half, Lx, Ly, iL
     return e
 
 
+# ---------------------------------------------------------------------------------------------
+# site terms: any per-particle function, added to the row buffer before it is written out
+@nb.njit(cache=True, error_model="numpy")
+def _no_site_row(X, F, sl, nx, base, sw, sp, se):
+    """The site pass of :func:`fused_forces` (no site term: nothing)."""
+    return None
+
+
+#: What :func:`fused_forces` runs per row for the site terms; :func:`fused_with_sites`
+#: compiles the same driver with these two set to the terms' composed row kernel
+_HAS_SITES = False
+_site_row = _no_site_row
+
+
+def _site_link(prev, site, s):
+    """A row kernel: ``prev``'s, then site term ``s``'s function ``site(x, y, z, w, p)`` on
+    each particle of the row with a non-zero weight ``w = sw[s, particle]`` (``p = sp[s]``),
+    its forces added to the row buffer and its energy to ``se[s]``."""
+
+    @nb.njit(error_model="numpy")
+    def row(X, F, sl, nx, base, sw, sp, se):
+        prev(X, F, sl, nx, base, sw, sp, se)
+        xr = X[0, sl, 1:]
+        yr = X[1, sl, 1:]
+        zr = X[2, sl, 1:]
+        fx = F[0, 1:]
+        fy = F[1, 1:]
+        fz = F[2, 1:]
+        w = sw[s, base:base + nx]
+        p = sp[s]
+        e = 0.0
+        for C in range(nx):
+            if w[C] != 0.0:
+                en, gx, gy, gz = site(xr[C], yr[C], zr[C], w[C], p)
+                fx[C] += gx
+                fy[C] += gy
+                fz[C] += gz
+                e += en
+        se[s] += e
+
+    return row
+
+
+_WITH_SITES: dict = {}
+
+
+def fused_with_sites(sites: tuple):
+    """:func:`fused_forces` running the site functions ``sites`` too (site term ``s``: weights
+    ``sw[s]``, parameters ``sp[s]``, per-chunk energies ``se[:, s]``), on each row after the
+    other terms: the same driver compiled with its site pass set (once per tuple of
+    functions and process; not cached on disk, as its functions may live anywhere). No
+    sites: :func:`fused_forces` itself."""
+    if not sites:
+        return fused_forces
+    fn = _WITH_SITES.get(sites)
+    if fn is None:
+        row = _no_site_row
+        for s, site in enumerate(sites):
+            row = _site_link(row, site, s)
+        py = fused_forces.py_func
+        g = dict(py.__globals__, _HAS_SITES=True, _site_row=row)
+        f = types.FunctionType(py.__code__, g, py.__name__, py.__defaults__, py.__closure__)
+        fn = _WITH_SITES[sites] = nb.njit(parallel=True, error_model="numpy")(f)
+    return fn
+
+
 # One function: its prange is the pass's only parallel region, each chunk's rings its locals
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr, NUr, NDr,
                  GUr, GDr, TGM, trg, tc0, tc1, tgrow, TGr, Fbuf, fbuf, add_fbuf, frow, gw, fp,
-                 ebuf, acc, tot, nx, ny):
+                 ebuf, acc, tot, nx, ny, sw, sp, se):
     """All fused terms' forces into ``out`` (overwritten); per-chunk energies into ``ebuf``
-    ``[nchunk, 6]`` (stretch, liquid, bending, gravity, indenter, tilted gravity) and the
-    indenter's reaction into ``acc[nchunk, 2:5]``; their sums over the chunks into
-    ``tot[9]`` (the six energies, then the reaction).
+    ``[nchunk, 6]`` (the :data:`KINDS`' energy slots) and the sphere's reaction into
+    ``acc[nchunk, 2:5]``; their sums over the chunks into ``tot[9]`` (the six energies, then
+    the reaction). The site terms' per-chunk energies go to ``se[nchunk, nsite]``
+    (:func:`fused_with_sites`; here ``sw``, ``sp``, ``se`` are not read).
 
     ``fp``: the parameter record, named slots ``P_*`` (:data:`N_PARAMS`). When
     ``add_fbuf``, the scatter terms' chunk buffers ``fbuf`` are added on the rows ``R`` with
@@ -852,6 +940,8 @@ def fused_forces(pos, out, BT, seg_ptr, segs, row_chunks, HM, trow, bc0, bc1, Xr
                 ac[A_GRAVITY] += eg
                 if hits > 0:
                     _indenter_row(X, F, sR, nx, ic, Lx, Ly, iLx, iLy, ac)
+                if _HAS_SITES:
+                    _site_row(X, F, sR, nx, R * nx, sw, sp, se[c])
                 _store_row(F, out, fbuf, add_fbuf and frow[R] != 0, nx, R)
                 gprev = gcur
                 tprev = tcur

@@ -6,11 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from .._kernels import SQRT3
-from .kernels import (BT_LIQUID, BT_NONE, BT_STRETCH, E_BENDING, E_GRAVITY, E_INDENTER,
-                      E_LIQUID, E_STRETCH, E_TILTED, N_ACC, N_PARAMS, NE_SLOTS, P_BEND_ON,
-                      P_CB, P_CX, P_CY, P_CZ, P_IND_ON, P_K, P_KG, P_KL, P_KS, P_LX, P_LY,
-                      P_R0, P_RADIUS, P_RHO_G, P_TILT_ON, PAD, RING, SEG_LIQUID, SEG_MIXED,
-                      SEG_NONE, fused_forces)
+from .kernels import (BT_LIQUID, BT_NONE, BT_STRETCH, KINDS, N_ACC, N_PARAMS, NE_SLOTS,
+                      P_BEND_ON, P_CB, P_IND_ON, P_LX, P_LY, P_TILT_ON, PAD, RING, SEG_LIQUID,
+                      SEG_MIXED, SEG_NONE, SITE, fused_with_sites)
+
+#: the bond passes, in the order they claim lattice bonds (a bond listed by both: the first)
+BOND_KINDS = (("spring", BT_STRETCH), ("zero_spring", BT_LIQUID))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -117,18 +118,21 @@ class StencilPlan:
         Memory held by the plan's arrays.
     """
 
-    def __init__(self, n, nx, ny, box, nchunk, stretch=None, liquid=None, bending=None,
-                 gravity=None, indenter=None, tilted=None, btype=None, hmask=None, tmask=None):
+    def __init__(self, n, nx, ny, box, nchunk, by=None, sites=(), btype=None, hmask=None,
+                 tmask=None):
+        """``by``: ``kind -> term`` of the fused terms of the :data:`KINDS` passes; ``sites``:
+        the fused site terms; ``btype``/``hmask``/``tmask``: the bond types, hinge bits and
+        triangle bits of the bond, hinge and tilted-triangle terms (:func:`build_plan`)."""
+        by = dict(by or {})
         self.n, self.nx, self.ny, self.nchunk = n, nx, ny, nchunk
         self.box = np.asarray(box, dtype=np.float64).copy()
-        self.stretch, self.liquid, self.bending = stretch, liquid, bending
-        self.gravity, self.indenter, self.tilted = gravity, indenter, tilted
-        self.terms = {t.name: t for t in (stretch, liquid, bending, gravity, indenter, tilted)
-                      if t is not None}
+        self.by = by
+        self.sites = list(sites)
+        fused = list(by.values()) + self.sites
+        self.terms = {t.name: t for t in fused}
         # identity of the topology arrays this plan was built from (rebuilt if replaced)
-        self._keys = [(t, attr, id(getattr(t, attr))) for t in self.terms.values()
-                      for attr in ("bonds", "hinges", "members", "triangles")
-                      if hasattr(t, attr)]
+        self._keys = [(t, _slot(t).topology, id(_topology(t))) for t in fused
+                      if _slot(t).topology is not None]
         W = nx + 2 + PAD  # ghost columns 0 and nx + 1, then the padding of the rounded loops
         self.W = W
         self.BT = _packed_bond_types(btype, n, nx, ny, W)
@@ -145,22 +149,29 @@ class StencilPlan:
         self.TGr = np.zeros((nchunk, 4, RING + 1 if self.has_tilt_rows else 1, W))
         self.Fbuf = np.zeros((nchunk, 3, W))
         self._segments(btype, touch, bcols, tcols)
-        # gravity weights (how many times each particle is a member)
+        # the height springs' weights (how many times each particle is a member)
         self.gw = np.zeros(n, np.uint8)
-        if gravity is not None:
-            cnt = np.bincount(np.asarray(gravity.members, np.int64), minlength=n)
-            self.gw[:] = cnt
+        if "height_spring" in by:
+            self.gw[:] = _weights(by["height_spring"], n)
         self.fp = np.zeros(N_PARAMS)
         self.fp[P_LX], self.fp[P_LY] = self.box[0], self.box[1]
-        self.fp[P_IND_ON] = 1.0 if indenter is not None else 0.0
+        self.fp[P_IND_ON] = 1.0 if "sphere" in by else 0.0
         self.ebuf = np.zeros((nchunk, NE_SLOTS))
         self.acc = np.zeros((nchunk, N_ACC))
         self.tot = np.zeros(NE_SLOTS + 3)
         self._all_rows = np.ones(ny, np.uint8)
-        self._slots = [(t.name, slot) for t, slot in
-                       ((stretch, E_STRETCH), (liquid, E_LIQUID), (bending, E_BENDING),
-                        (gravity, E_GRAVITY), (indenter, E_INDENTER), (tilted, E_TILTED))
-                       if t is not None]
+        # (term, its attribute names, the parameter-record slots they go to), (name, energy
+        # slot) of each fused term of the KINDS passes
+        self._writes = [(t, _slot(t).params, KINDS[k][0]) for k, t in by.items()]
+        self._slots = [(t.name, KINDS[k][1]) for k, t in by.items()]
+        # the site terms: weights (N per term), parameter vectors, per-chunk energies
+        ns = max(len(self.sites), 1)
+        self.sw = np.zeros((ns, n))
+        for s, t in enumerate(self.sites):
+            self.sw[s] = _weights(t, n)
+        self.sp = np.zeros((ns, max([len(_slot(t).params) for t in self.sites] + [1])))
+        self.se = np.zeros((nchunk, ns))
+        self._kernel = fused_with_sites(tuple(_slot(t).site for t in self.sites))
         self.bytes = sum(a.nbytes for a in vars(self).values() if isinstance(a, np.ndarray))
 
     def _bending_rows(self, hmask):
@@ -228,48 +239,43 @@ class StencilPlan:
 
     def run(self, pos, out, fbuf=None, energies=None, frow=None):
         """Fused forces into ``out``; returns ``{name: energy}`` of the fused terms (written
-        into ``energies`` when given) and sets the indenter's reaction. ``fbuf``
+        into ``energies`` when given) and sets the sphere term's reaction. ``fbuf``
         (nchunk', N, 3): other terms' chunk buffers, added on the rows where ``frow``
         (uint8 per row, default all) is nonzero."""
         fp = self.fp
-        st = self.stretch
-        if st is not None:
-            fp[P_KS] = st.k
-            fp[P_R0] = st.rest_length
-        lq = self.liquid
-        if lq is not None:
-            fp[P_KL] = lq.k
-        bd = self.bending
-        if bd is not None:
-            fp[P_CB] = bd.C
-            fp[P_BEND_ON] = 1.0 if (bd.C != 0.0 and self.has_bend_rows) else 0.0
-        gr = self.gravity
-        if gr is not None:
-            fp[P_KG] = gr.kg
-        tt = self.tilted
-        if tt is not None:
-            fp[P_RHO_G] = tt.weight_density
+        for t, names, slots in self._writes:
+            for name, k in zip(names, slots):
+                fp[k] = getattr(t, name)
+        if "hinge" in self.by:
+            fp[P_BEND_ON] = 1.0 if (fp[P_CB] != 0.0 and self.has_bend_rows) else 0.0
+        if "tilted_triangle" in self.by:
             fp[P_TILT_ON] = 1.0 if self.has_tilt_rows else 0.0
-        ind = self.indenter
-        if ind is not None:
-            fp[P_CX] = ind.cx
-            fp[P_CY] = ind.cy
-            fp[P_CZ] = ind.cz
-            fp[P_RADIUS] = ind.radius
-            fp[P_K] = ind.stiffness
+        sites = self.sites
+        if sites:
+            sp = self.sp
+            for s, t in enumerate(sites):
+                for k, name in enumerate(_slot(t).params):
+                    sp[s, k] = getattr(t, name)
+            self.se[:] = 0.0
         add = fbuf is not None
-        fused_forces(pos, out, self.BT, self.seg_ptr, self.segs, self.row_chunks, self.HM,
+        self._kernel(pos, out, self.BT, self.seg_ptr, self.segs, self.row_chunks, self.HM,
                      self.trow, self.bc0, self.bc1, self.Xr, self.NUr, self.NDr, self.GUr,
                      self.GDr, self.TGM, self.trg, self.tc0, self.tc1, self.tgrow, self.TGr,
                      self.Fbuf, fbuf if add else _DUMMY_FBUF, add,
                      self._all_rows if frow is None else frow, self.gw, fp, self.ebuf,
-                     self.acc, self.tot, self.nx, self.ny)
+                     self.acc, self.tot, self.nx, self.ny, self.sw, self.sp, self.se)
         tot = self.tot.tolist()
         res = {} if energies is None else energies
         for name, slot in self._slots:
             res[name] = tot[slot]
-        if ind is not None:
-            ind.reaction = np.array(tot[NE_SLOTS:NE_SLOTS + 3])
+        for s, t in enumerate(sites):
+            e = 0.0
+            for c in range(self.nchunk):  # in chunk order, as the other energies
+                e += float(self.se[c, s])
+            res[t.name] = e
+        sphere = self.by.get("sphere")
+        if sphere is not None:
+            sphere.reaction = np.array(tot[NE_SLOTS:NE_SLOTS + 3])
         return res
 
 
@@ -326,17 +332,33 @@ def _balanced_chunks(cost, nchunk: int) -> np.ndarray:
     return b
 
 
+def _slot(t):
+    """The :class:`~mdfilm.forces.base.StencilSlot` the term's own class declares, or None
+    (none, or only inherited: a subclass may have changed the physics)."""
+    return type(t).__dict__.get("stencil")
+
+
+def _topology(t):
+    """What the term acts on: its attribute its stencil slot names."""
+    return getattr(t, _slot(t).topology)
+
+
+def _weights(t, n: int) -> np.ndarray:
+    """How many times each particle is listed in the term's topology (its members)."""
+    return np.bincount(np.asarray(_topology(t), np.int64).reshape(-1), minlength=n)
+
+
 def _bond_types(by: dict, nbr: np.ndarray, n: int):
-    """(btype (N, 6) per particle and slot, the bond terms it represents) of the stretch and
-    liquid-spring terms in ``by`` (a term whose bonds are not lattice bonds, list one twice or
+    """(btype (N, 6) per particle and slot, the bond terms it represents) of the bond terms in
+    ``by`` (:data:`BOND_KINDS`; a term whose bonds are not lattice bonds, list one twice or
     one the other term has is left out)."""
     btype = np.zeros((n, 6), np.int8)
     used = []
-    for name, code in (("stretch", BT_STRETCH), ("liquid", BT_LIQUID)):
-        t = by.get(name)
+    for kind, code in BOND_KINDS:
+        t = by.get(kind)
         if t is None:
             continue
-        b = np.asarray(t.bonds, np.int64).reshape(-1, 2)
+        b = np.asarray(_topology(t), np.int64).reshape(-1, 2)
         slots = _slots_of_bonds(nbr, b)
         if slots is None:
             continue
@@ -412,7 +434,7 @@ def _triangle_mask(triangles, nbr: np.ndarray, n: int):
 
 
 def _members_ok(members, n: int) -> bool:
-    """Linear gravity's members fit the stencil's per-particle weights (uint8)."""
+    """A term's members fit the stencil's per-particle weights (uint8)."""
     m = np.asarray(members, np.int64)
     return len(m) == 0 or bool(m.min() >= 0 and m.max() < n and
                                np.bincount(m, minlength=n).max() <= 255)
@@ -420,44 +442,51 @@ def _members_ok(members, n: int) -> bool:
 
 def build_plan(terms, n: int, box, nchunk: int):
     """(plan, fused terms) for the lattice terms of ``terms``, or (None, []) if none can be
-    fused. Only terms of exactly these six classes are fused: Stretch, LiquidSprings,
-    Bending, GravityLinear, Indenter, TiltedGravity (a subclass may have changed the
-    physics)."""
-    from ..bending import Bending
-    from ..gravity_linear import GravityLinear
-    from ..indenter import Indenter
-    from ..liquid_springs import LiquidSprings
-    from ..stretch import Stretch
-    from ..tilted_gravity import TiltedGravity
-
+    fused. A term is fused by the pass its class declares (:attr:`Term.stencil
+    <mdfilm.forces.base.Term.stencil>`: one term per pass of :data:`KINDS`, the first; any
+    number of site terms), when its topology fits the lattice and the term is uniform (a term
+    on a non-uniform mesh, with per-element constants, runs on its scatter kernel)."""
     shape = grid_shape(n, box)
     if shape is None:
         return None, []
     nx, ny = shape
-    names = {Stretch: "stretch", LiquidSprings: "liquid", Bending: "bending",
-             GravityLinear: "gravity", Indenter: "indenter", TiltedGravity: "tilted"}
-    # a term on a non-uniform mesh (per-element constants) runs on its scatter kernel
-    by = {names[type(t)]: t for t in terms
-          if type(t) in names and getattr(t, "uniform", True)}
-    if not by:
+    by, sites = {}, []
+    for t in terms:
+        slot = _slot(t)
+        if slot is None or not getattr(t, "uniform", True):
+            continue
+        if slot.kind == SITE:
+            sites.append(t)
+        elif slot.kind not in KINDS:
+            raise ValueError(f"{type(t).__name__}.stencil: unknown pass {slot.kind!r} "
+                             f"(one of {sorted(KINDS) + [SITE]})")
+        elif len(slot.params) != len(KINDS[slot.kind][0]):
+            raise ValueError(f"{type(t).__name__}.stencil: the {slot.kind!r} pass takes "
+                             f"{len(KINDS[slot.kind][0])} parameters, got {slot.params}")
+        else:
+            by.setdefault(slot.kind, t)
+    if not by and not sites:
         return None, []
     nbr = neighbour_table(nx, ny)
     btype, used = _bond_types(by, nbr, n)
     hmask = tmask = None
-    if "bending" in by:
-        hmask = _hinge_mask(by["bending"].hinges, nbr, n)
+    if "hinge" in by:
+        hmask = _hinge_mask(_topology(by["hinge"]), nbr, n)
         if hmask is not None:
-            used.append(by["bending"])
-    if "gravity" in by and _members_ok(by["gravity"].members, n):
-        used.append(by["gravity"])
-    if "indenter" in by:
-        used.append(by["indenter"])
-    if "tilted" in by:
-        tmask = _triangle_mask(by["tilted"].triangles, nbr, n)
+            used.append(by["hinge"])
+    if "height_spring" in by and _members_ok(_topology(by["height_spring"]), n):
+        used.append(by["height_spring"])
+    if "sphere" in by:
+        used.append(by["sphere"])
+    if "tilted_triangle" in by:
+        tmask = _triangle_mask(_topology(by["tilted_triangle"]), nbr, n)
         if tmask is not None:
-            used.append(by["tilted"])
+            used.append(by["tilted_triangle"])
+    fused_sites = [t for t in sites if _members_ok(_topology(t), n)]
+    used += fused_sites
     if not used:
         return None, []
-    kw = {names[type(t)]: t for t in used}
-    plan = StencilPlan(n, nx, ny, box, nchunk, btype=btype, hmask=hmask, tmask=tmask, **kw)
+    ids = {id(t) for t in used}
+    plan = StencilPlan(n, nx, ny, box, nchunk, by={k: t for k, t in by.items() if id(t) in ids},
+                       sites=fused_sites, btype=btype, hmask=hmask, tmask=tmask)
     return plan, used
