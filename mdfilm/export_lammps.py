@@ -106,6 +106,7 @@ class LammpsModel:
     bond_types: np.ndarray           #: (nb,) 1 sheet bond (stretch), 2 liquid spring
     dihedrals: np.ndarray            #: (nd, 4) mdfilm hinges (i, j, k, l)
     mass: float = 1.0
+    parts: dict = field(default_factory=dict)    #: per-term LammpsPart (lines, coefficients)
     coeffs: dict = field(default_factory=dict)   #: per-term LAMMPS coefficients
     styles: dict = field(default_factory=dict)   #: per-term LAMMPS style (header lines)
     energies: dict = field(default_factory=dict)  #: per-term thermo energy expression
@@ -117,6 +118,12 @@ class LammpsModel:
     @property
     def n(self) -> int:
         return len(self.positions)
+
+    @property
+    def probe(self) -> str | None:
+        """The name of the probe (the term whose part is in the ``"probe"`` section)."""
+        return next((t for t in self.terms if t in self.parts
+                     and self.parts[t].section == "probe"), None)
 
 
 def lammps_parts(scene) -> dict:
@@ -178,7 +185,10 @@ def build_model(config, positions=None) -> LammpsModel:
     mols[lat.edge_ring] = MOL_EDGE
     bonds = lat.bonds
     bond_types = np.where(lat.bond_is_sheet, 1, 2).astype(np.int64)
-    dihedrals = lat.hinges if "bending" in terms else np.zeros((0, 4), dtype=np.int64)
+    # the dihedrals the scene's terms add (each term's part says which)
+    dih = [np.asarray(p.dihedrals, np.int64).reshape(-1, 4) for name, p in parts.items()
+           if name in terms and p.dihedrals is not None]
+    dihedrals = np.concatenate(dih) if dih else np.zeros((0, 4), dtype=np.int64)
 
     coeffs = {name: part.coeffs for name, part in parts.items()}
     # time step as mdfilm chooses it: omega_max from the terms' own bounds, as System does
@@ -205,7 +215,7 @@ def build_model(config, positions=None) -> LammpsModel:
              f"gamma = {u.surface_tension:.6g} N/m)")
     return LammpsModel(terms=terms, positions=pos, box=(xlo, -xlo, ylo, -ylo, zlo, zhi),
                        types=types, mols=mols, bonds=bonds, bond_types=bond_types,
-                       dihedrals=dihedrals, mass=float(ig.mass), coeffs=coeffs,
+                       dihedrals=dihedrals, mass=float(ig.mass), parts=parts, coeffs=coeffs,
                        styles={n: p.style for n, p in parts.items()},
                        energies={n: p.energy for n, p in parts.items() if p.energy},
                        protocol=protocol, units=units, title=title, notes=notes)
@@ -288,19 +298,33 @@ def _g(x: float) -> str:
     return repr(float(x))
 
 
+def _section(m: LammpsModel, section: str, terms) -> list[str]:
+    """The lines of one section of the force field (:class:`~mdfilm.forces.base.LammpsPart`):
+    its parts' lines (acting: in ``terms``), after the shared head of a style the parts share;
+    the first idle lines of its parts when none writes a line."""
+    parts = [(name, p) for name, p in m.parts.items()
+             if p.section == section and (name in m.terms or not p.present_only)]
+    body = [line for name, p in parts for line in p.lines(name in terms)]
+    if not body:
+        return list(next((p.idle for _, p in parts if p.idle), ()))
+    heads = [p for _, p in parts if p.head]
+    if heads:
+        labels = " and ".join(p.label for p in heads)
+        body = [f"# {labels}: {heads[0].head[0]}", *heads[0].head[1:]] + body
+    return body
+
+
 def force_field_lines(m: LammpsModel, terms=None, data_file="data.lammps") -> list[str]:
-    """Setup and force field: units, box, atoms, one style per mdfilm term.
+    """Setup and force field: units, box, atoms, then each term's lines by section (bonds,
+    dihedrals, pairs, fixes; :class:`~mdfilm.forces.base.LammpsPart`).
 
     ``terms`` (default: the model's) selects the terms that act; the others are present with
     zero coefficients (bonds, dihedrals) or absent (pair, fixes), so a term can be isolated.
     """
     terms = list(m.terms if terms is None else terms)
-    c = m.coeffs
-    rc = c["contact"]["rc"]
-    skin = c["contact"]["skin"] if "contact" in terms else 0.3
     # ghosts must cover every atom of a dihedral owned by its 2nd atom (j-l ~ sqrt3 flat)
-    # and every bond partner, with room for strong deformations
-    comm = max(4.0, rc + skin + 1.0)
+    # and every bond partner, with room for strong deformations; and each acting term's reach
+    comm = max([4.0] + [p.comm for name, p in m.parts.items() if name in terms])
     L = [
         "units           lj",
         "atom_style      molecular",
@@ -312,60 +336,33 @@ def force_field_lines(m: LammpsModel, terms=None, data_file="data.lammps") -> li
         f"group           liquid type {TYPE_LIQUID}",
         f"group           edge molecule {MOL_EDGE}",
         "",
-        "# stretch (type 1) and liquid springs (type 2): E = K (r - r0)^2, K = k/2",
-        "bond_style      harmonic",
     ]
-    ks, kl = c["stretch"], c["liquid_springs"]
-    L.append(f"bond_coeff      1 {_g(ks['K'] if 'stretch' in terms else 0.0)} {_g(ks['r0'])}")
-    L.append(f"bond_coeff      2 {_g(kl['K'] if 'liquid_springs' in terms else 0.0)} "
-             f"{_g(kl['r0'])}")
-    if len(m.dihedrals):
-        b = c["bending"]
-        L += ["", "# bending: E = K [1 + cos(phi)] = (2/sqrt3) B (1 - n_a.n_b), atoms i j k l",
-              "dihedral_style  harmonic",
-              f"dihedral_coeff  1 {_g(b['K'] if 'bending' in terms else 0.0)} {b['d']} {b['n']}"]
+    L += _section(m, "bond", terms)
+    dihedral = _section(m, "dihedral", terms)
+    if dihedral:
+        L += [""] + dihedral
     L.append("")
-    if "contact" in terms:
-        A = c["contact"]["A"]
-        L += ["# contact between non-bonded sheet atoms: E = A [1 + cos(pi r/rc)], A = K_c rc/pi",
-              f"pair_style      soft {_g(rc)}",
-              f"pair_coeff      {TYPE_SHEET} {TYPE_SHEET} {_g(A)} {_g(rc)}",
-              f"pair_coeff      {TYPE_SHEET} {TYPE_LIQUID} 0.0 {_g(rc)}",
-              f"pair_coeff      {TYPE_LIQUID} {TYPE_LIQUID} 0.0 {_g(rc)}",
-              f"neighbor        {_g(skin)} bin",
-              f"neigh_modify    delay 0 every 1 check yes exclude type {TYPE_SHEET} "
-              f"{TYPE_LIQUID} exclude type {TYPE_LIQUID} {TYPE_LIQUID}"]
-    else:
-        L += ["# no contact term: no pair interactions",
-              "pair_style      none",
-              "neighbor        0.3 bin",
-              "neigh_modify    delay 0 every 1 check yes"]
+    L += _section(m, "pair", terms)
     L += [f"comm_modify     cutoff {_g(comm)}", ""]
-    if "gravity_linear" in terms:
-        g = c["gravity_linear"]
-        L += ["# linear gravity: E = K/2 z^2 per particle, reference z = 0 (fix spring/self",
-              "# tethers to the position at definition: define it with z = 0, then restore z)",
-              "fix             zsave all store/state 0 z",
-              "set             group all z 0.0",
-              f"fix             gravity {g['group']} spring/self {_g(g['K'])} z",
-              "fix_modify      gravity energy yes",
-              "variable        zback atom f_zsave",
-              "set             group all z v_zback",
-              "unfix           zsave",
-              ""]
+    L += _section(m, "fix", terms)
     return L
 
 
-def _indenter_lines(m: LammpsModel, depth_expr: str) -> list[str]:
-    ind = m.coeffs["indenter"]
-    return [
-        "# indenter: F(r) = -K (r - R)^2, centre on the z axis at z = R - depth",
-        f"variable        depth equal {depth_expr}",
-        f"variable        zc equal {_g(ind['R'])}-v_depth",
-        f"fix             indent all indent {_g(ind['K'])} sphere 0.0 0.0 v_zc {_g(ind['R'])} "
-        "units box",
-        "fix_modify      indent energy yes",
-    ]
+def _probe_lines(m: LammpsModel, depth_expr: str) -> list[str]:
+    """The probe's lines at the depth expression ``depth_expr`` (none without a probe)."""
+    return m.parts[m.probe].lines(depth_expr) if m.probe else []
+
+
+def _probe_force(m: LammpsModel) -> str:
+    """The thermo expression of the probe's force on the film (z)."""
+    return m.parts[m.probe].force
+
+
+def _volume_group(m: LammpsModel) -> str:
+    """The atoms whose heights give the lifted volume: the gravity term's group, else all."""
+    g = next((TERMS[t] for t in m.terms if t in TERMS and TERMS[t].is_gravity
+              and t in m.parts), None)
+    return (m.parts[g.name].group or "all") if g is not None else "all"
 
 
 def _energy_columns(m: LammpsModel) -> list[tuple[str, str]]:
@@ -403,15 +400,15 @@ def input_script(m: LammpsModel, data_file="data.lammps", force_file="force.csv"
     L += [f"mass            * {_g(m.mass)}", ""]
     L += ["# SI conversion", f"variable        a equal {_g(a)}", f"variable        Fu equal {_g(Fu)}",
           f"variable        Eu equal {_g(Eu)}", ""]
-    L += _indenter_lines(m, "0.0")
+    L += _probe_lines(m, "0.0")
     L += ["",
           "# observables: stretch energy = sheet-sheet bonds; volume = -(sqrt3/2) sum z",
           "compute         bl sheet bond/local engpot",
           "compute         estretch sheet reduce sum c_bl",
-          f"compute         zsum {m.coeffs['gravity_linear']['group'] if 'gravity_linear' in m.terms else 'all'} reduce sum z",
+          f"compute         zsum {_volume_group(m)} reduce sum z",
           "variable        rxy atom sqrt(x*x+y*y)",
           "compute         redge edge reduce ave v_rxy",
-          "thermo_style    custom step time v_depth f_indent[3] pe ebond edihed epair "
+          f"thermo_style    custom step time v_depth {_probe_force(m)} pe ebond edihed epair "
           "c_estretch c_zsum c_redge fmax",
           "thermo_modify   norm no flush yes",
           "thermo          1000",
@@ -421,7 +418,7 @@ def input_script(m: LammpsModel, data_file="data.lammps", force_file="force.csv"
         ["volume", "edge_radius", "phase"]
     tcol = "step" if p["mode"] != "dynamic" else "time"
     vals = ["$(step)", f"$({tcol}:%.10g)", "$(v_depth*v_a:%.12g)",
-            "$(f_indent[3]*v_Fu:%.12g)"]
+            f"$({_probe_force(m)}*v_Fu:%.12g)"]
     vals += [f"$({e}*v_Eu:%.12g)" for _, e in _energy_columns(m)]
     vals += ["$(-0.86602540378443865*c_zsum*v_a^3:%.12g)", "$(c_redge*v_a:%.12g)",
              "${phase}"]
@@ -514,7 +511,7 @@ def quasistatic_depths(m: LammpsModel) -> tuple[list[float], list[int]]:
     p = m.protocol
     load = list(p["load"])
     targets = load + (load[::-1][1:] if p["unload"] else [])
-    hmax = QS_MAX_MOVE * max(m.coeffs["indenter"]["R"], 1.0)
+    hmax = QS_MAX_MOVE * max(m.parts[m.probe].size, 1.0)
     depths, flags, phases = [], [], []
     d = 0.0
     for k, t in enumerate(targets):
@@ -560,8 +557,8 @@ def check_script(m: LammpsModel, depth: float, data_file="data.lammps",
         L += ["clear", f"# ---- {name}"]
         L += force_field_lines(m, terms=terms, data_file=data_file)
         L += [f"mass            * {_g(m.mass)}"]
-        if "indenter" in terms:
-            L += _indenter_lines(m, _g(depth))
+        if m.probe in terms:
+            L += _probe_lines(m, _g(depth))
         L += ["compute         bl sheet bond/local engpot",
               "compute         estretch sheet reduce sum c_bl",
               "thermo_style    custom step pe ebond edihed epair c_estretch",
@@ -573,8 +570,9 @@ def check_script(m: LammpsModel, depth: float, data_file="data.lammps",
         if name == "all":
             for col, e in _energy_columns(m):
                 L.append(f'print           "STYLE {col} $({e}:%.17g)"')
-            if "indenter" in terms:
-                L.append('print           "STYLE indenter_force $(f_indent[3]:%.17g)"')
+            if m.probe in terms:
+                L.append(f'print           "STYLE {m.probe}_force '
+                         f'$({_probe_force(m)}:%.17g)"')
     return "\n".join(L) + "\n"
 
 

@@ -16,7 +16,7 @@ LAMMPS export asks each one for its lines or its refusal.
 """
 from ._kernels import SQRT3
 from .area_liquid import AreaLiquid
-from .base import Decision, LammpsPart, LammpsRefusal, Term
+from .base import Decision, LammpsPart, LammpsRefusal, StencilSlot, Term, switch_value
 from .bending import Bending
 from .contact import Contact
 from .gravity_linear import GravityLinear
@@ -62,6 +62,13 @@ def bath_stiffness(terms) -> float:
     return 1.0 / SQRT3
 
 
+def physics_switches() -> dict[str, type[Term]]:
+    """``[physics]`` key -> term class of the switches the registered terms declare for
+    themselves (:attr:`Term.physics_switch`: ``"auto" | "on" | "off"``, read with
+    :func:`~mdfilm.forces.base.switch_value`), for the config's validation."""
+    return {cls.physics_switch: cls for cls in TERMS.values() if cls.physics_switch}
+
+
 def unregister(name: str) -> None:
     """Remove a term class from the registry (tests that register a toy term)."""
     TERMS.pop(name, None)
@@ -72,6 +79,6 @@ for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Cont
     register(_cls)
 
 __all__ = ["TERMS", "register", "unregister", "gravity_of", "probe_of", "bath_stiffness",
-           "Term", "Decision", "LammpsPart",
+           "physics_switches", "switch_value", "Term", "Decision", "LammpsPart", "StencilSlot",
            "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
            "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]

@@ -12,6 +12,10 @@ import numba as nb
 import numpy as np
 from numba import prange
 
+#: The LAMMPS bond section's comment formula and style, shared by the two bond terms
+#: (``bond_style harmonic``, :attr:`~mdfilm.forces.base.LammpsPart.head`)
+BOND_HEAD = ("E = K (r - r0)^2, K = k/2", "bond_style      harmonic")
+
 from ._kernels import chunk_bounds, pair_of, scatter_pair
 
 

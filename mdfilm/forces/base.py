@@ -98,17 +98,60 @@ class LammpsRefusal(Exception):
         self.key, self.value, self.expected, self.hint = key, value, expected, hint
 
 
+#: The sections of the LAMMPS force field a term's lines go to (:attr:`LammpsPart.section`),
+#: in the order ``mdfilm.export_lammps`` writes them; ``"probe"`` is the moving probe's
+#: (written by the protocol, with the depth it is at)
+LAMMPS_SECTIONS = ("bond", "dihedral", "pair", "fix", "probe")
+
+
+def lammps_number(x) -> str:
+    """A float for a LAMMPS input script, exact (``repr`` round-trips)."""
+    return repr(float(x))
+
+
+def _no_lines(acting):
+    return []
+
+
 @dataclass
 class LammpsPart:
     """A term's translation to stock LAMMPS (reduced units, ``units lj``).
 
     ``style``: the LAMMPS style that implements it (for the script's header); ``coeffs``: its
-    coefficients (``mdfilm.export_lammps`` writes them); ``energy``: the thermo expression of
-    its energy (a ``force.csv`` column), or None when LAMMPS cannot report it alone."""
+    coefficients; ``energy``: the thermo expression of its energy (a ``force.csv`` column), or
+    None when LAMMPS cannot report it alone.
+
+    Its lines of the force field: ``section`` (one of :data:`LAMMPS_SECTIONS`) and
+    ``lines(acting)``, the term's lines there when it acts (``acting`` true) or is present
+    but switched off to isolate another term (coefficients zero, or no lines). A section whose
+    terms share one style writes, before their lines, ``# <labels joined by " and ">:
+    <head[0]>`` then ``head[1:]`` (``label``, ``head`` of the parts that have a ``head``); a
+    section where no term writes a line writes the first ``idle`` lines of its parts instead.
+    ``present_only``: its lines are written only when the term is in the scene (else also for
+    an absent term, with zero coefficients, as its bonds are in the data file anyway).
+    ``comm``: the ghost cut-off its interactions need when it acts (``comm_modify``).
+    ``dihedrals``: the (nd, 4) dihedrals it adds to the data file when in the scene.
+    ``group``: the LAMMPS group it acts on (a gravity term's: the lifted volume's atoms).
+
+    The probe (``section = "probe"``): ``lines(depth)`` its lines at the depth expression
+    ``depth``; ``force`` the thermo expression of its force on the film (z), ``size`` its
+    radius (the quasi-static sub-step's scale).
+    """
 
     style: str
     coeffs: dict = field(default_factory=dict)
     energy: str | None = None
+    section: str = "fix"
+    lines: object = _no_lines
+    label: str = ""
+    head: tuple = ()
+    idle: tuple = ()
+    present_only: bool = False
+    comm: float = 0.0
+    dihedrals: object = None
+    group: str | None = None
+    force: str | None = None
+    size: float = 0.0
 
 
 @dataclass(frozen=True)

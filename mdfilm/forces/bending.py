@@ -14,7 +14,7 @@ from numba import prange
 
 from ._hessian import EMPTY
 from ._kernels import SQRT3, add_block, chunk_bounds, cross, pair_vector
-from .base import Decision, LammpsPart, StencilSlot, Term, forced, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, forced, lammps_number, virial_args
 
 
 @nb.njit(inline="always", cache=True)
@@ -230,10 +230,16 @@ class Bending(Term):
 
     @classmethod
     def lammps(cls, scene):
-        # dihedral harmonic: E = K [1 + d cos(n phi)], K = (2/sqrt3) B, d = +1, n = 1
-        return LammpsPart("dihedral_style harmonic",
-                          {"K": cls.hinge_constant(scene.bending_modulus), "d": 1, "n": 1},
-                          "edihed")
+        # dihedral harmonic: E = K [1 + d cos(n phi)], K = (2/sqrt3) B, d = +1, n = 1; the
+        # hinges (i, j, k, l) written as the dihedrals i j k l (mdfilm.export_lammps)
+        K, d, n = cls.hinge_constant(scene.bending_modulus), 1, 1
+        return LammpsPart(
+            "dihedral_style harmonic", {"K": K, "d": d, "n": n}, "edihed", section="dihedral",
+            label="bending", present_only=True, dihedrals=scene.lattice.hinges,
+            head=("E = K [1 + cos(phi)] = (2/sqrt3) B (1 - n_a.n_b), atoms i j k l",
+                  "dihedral_style  harmonic"),
+            lines=lambda acting: [f"dihedral_coeff  1 {lammps_number(K if acting else 0.0)} "
+                                  f"{d} {n}"])
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.hinges) == 0 or self.C == 0.0:

@@ -20,7 +20,7 @@ from numba import prange
 from ..neighbors import NeighborList, build_pairs
 from ._hessian import central_diagonal, central_triplets, pair_directions
 from ._kernels import chunk_bounds, pair_of, scatter_pair
-from .base import Decision, LammpsPart, Term, virial_args
+from .base import Decision, LammpsPart, Term, lammps_number, virial_args
 
 #: ``[physics] contact = "auto"`` runs contact when ``delta_max >= CONTACT_DEPTH l_curv``:
 #: slopes of order one, regime IV's folds, where the sheet can touch itself; below, wrinkles
@@ -135,11 +135,33 @@ class Contact(Term):
 
     @classmethod
     def lammps(cls, scene):
-        # pair soft: E = A [1 + cos(pi r / rc)], A = K_c rc / pi
+        # pair soft: E = A [1 + cos(pi r / rc)], A = K_c rc / pi, between sheet atoms only
+        from ..export_lammps import TYPE_LIQUID as L, TYPE_SHEET as S
+
         phy = scene.config.physics
-        return LammpsPart("pair_style soft",
-                          {"A": phy.contact_strength * phy.contact_cutoff / np.pi,
-                           "rc": phy.contact_cutoff, "skin": phy.contact_skin}, "epair")
+        A, rc, skin = (phy.contact_strength * phy.contact_cutoff / np.pi, phy.contact_cutoff,
+                       phy.contact_skin)
+        g = lammps_number
+
+        def lines(acting):
+            if not acting:
+                return []
+            return ["# contact between non-bonded sheet atoms: E = A [1 + cos(pi r/rc)], "
+                    "A = K_c rc/pi",
+                    f"pair_style      soft {g(rc)}",
+                    f"pair_coeff      {S} {S} {g(A)} {g(rc)}",
+                    f"pair_coeff      {S} {L} 0.0 {g(rc)}",
+                    f"pair_coeff      {L} {L} 0.0 {g(rc)}",
+                    f"neighbor        {g(skin)} bin",
+                    f"neigh_modify    delay 0 every 1 check yes exclude type {S} {L} "
+                    f"exclude type {L} {L}"]
+
+        return LammpsPart("pair_style soft", {"A": A, "rc": rc, "skin": skin}, "epair",
+                          section="pair", lines=lines, comm=rc + skin + 1.0,
+                          idle=("# no contact term: no pair interactions",
+                                "pair_style      none",
+                                "neighbor        0.3 bin",
+                                "neigh_modify    delay 0 every 1 check yes"))
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         self.nlist.update(pos)

@@ -14,7 +14,7 @@ import numpy as np
 from numba import prange
 
 from ._kernels import SQRT3, add_virial, chunk_bounds
-from .base import Decision, LammpsPart, StencilSlot, Term, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, lammps_number, virial_args
 
 #: Largest slope linear gravity is chosen for (``[physics] gravity = "auto"``): it over-weights
 #: a tilted element by ``1/cos(theta) - 1 ~ theta^2/2``, 0.5 % at this slope
@@ -181,9 +181,25 @@ class GravityLinear(GravityTerm):
     def lammps(cls, scene):
         # fix spring/self: E = K/2 dz^2 (same K as mdfilm's k_g)
         group = "all" if scene.config.physics.gravity_on == "interface" else "sheet"
-        return LammpsPart("fix spring/self ... z",
-                          {"K": SQRT3 / 2.0 * scene.weight_density, "group": group},
-                          "f_gravity")
+        K = SQRT3 / 2.0 * scene.weight_density
+
+        def lines(acting):
+            if not acting:
+                return []
+            return ["# linear gravity: E = K/2 z^2 per particle, reference z = 0 (fix spring/self",
+                    "# tethers to the position at definition: define it with z = 0, then "
+                    "restore z)",
+                    "fix             zsave all store/state 0 z",
+                    "set             group all z 0.0",
+                    f"fix             gravity {group} spring/self {lammps_number(K)} z",
+                    "fix_modify      gravity energy yes",
+                    "variable        zback atom f_zsave",
+                    "set             group all z v_zback",
+                    "unfix           zsave",
+                    ""]
+
+        return LammpsPart("fix spring/self ... z", {"K": K, "group": group}, "f_gravity",
+                          section="fix", lines=lines, group=group)
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         v, want = virial_args(vbuf)

@@ -15,7 +15,7 @@ from numba import prange
 
 from ._hessian import block_triplets
 from ._kernels import add_bond_block, add_virial, chunk_bounds, min_image
-from .base import Decision, LammpsPart, StencilSlot, Term, virial_args
+from .base import Decision, LammpsPart, StencilSlot, Term, lammps_number, virial_args
 
 #: Smallest contact radius of the sphere, in units of a (see
 #: :meth:`mdfilm.scene.SceneParameters.from_config`: a narrower sphere slips through the mesh)
@@ -169,9 +169,20 @@ class Indenter(Term):
 
     @classmethod
     def lammps(cls, scene):
-        return LammpsPart("fix indent ... sphere",
-                          {"K": scene.indenter_stiffness, "R": scene.indenter_radius},
-                          "f_indent")
+        K, R = scene.indenter_stiffness, scene.indenter_radius
+        g = lammps_number
+
+        def lines(depth):
+            # fix indent's sphere pushes with F(r) = -K (r - R)^2 (E = K/3 (R - r)^3)
+            return ["# indenter: F(r) = -K (r - R)^2, centre on the z axis at z = R - depth",
+                    f"variable        depth equal {depth}",
+                    f"variable        zc equal {g(R)}-v_depth",
+                    f"fix             indent all indent {g(K)} sphere 0.0 0.0 v_zc {g(R)} "
+                    "units box",
+                    "fix_modify      indent energy yes"]
+
+        return LammpsPart("fix indent ... sphere", {"K": K, "R": R}, "f_indent",
+                          section="probe", lines=lines, force="f_indent[3]", size=R)
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         nchunk = fbuf.shape[0]

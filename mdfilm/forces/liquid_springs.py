@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._bonds import bond_kernel, liquid_bond  # noqa: F401  (liquid_bond: the stencil's)
+from ._bonds import BOND_HEAD, bond_kernel, liquid_bond  # noqa: F401  (the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import LammpsPart, StencilSlot, Term, present_and_enabled, replaced, virial_args
+from .base import (LammpsPart, StencilSlot, Term, lammps_number, present_and_enabled, replaced,
+                   virial_args)
 
 
 class LiquidSprings(Term):
@@ -77,8 +78,13 @@ class LiquidSprings(Term):
 
     @classmethod
     def lammps(cls, scene):
-        return LammpsPart("bond_style harmonic (type 2)", {"K": 0.5 / SQRT3, "r0": 0.0},
-                          "(ebond-c_estretch)")
+        # bond type 2: the liquid's bonds
+        K, r0 = 0.5 / SQRT3, 0.0
+        return LammpsPart(
+            "bond_style harmonic (type 2)", {"K": K, "r0": r0}, "(ebond-c_estretch)",
+            section="bond", label="liquid springs (type 2)", head=BOND_HEAD,
+            lines=lambda acting: [f"bond_coeff      2 {lammps_number(K if acting else 0.0)} "
+                                  f"{lammps_number(r0)}"])
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:

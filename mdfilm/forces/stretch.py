@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._bonds import bond_kernel, stretch_bond  # noqa: F401  (stretch_bond: the stencil's)
+from ._bonds import BOND_HEAD, bond_kernel, stretch_bond  # noqa: F401  (the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import (Decision, LammpsPart, StencilSlot, Term, present_and_enabled, replaced,
-                   virial_args)
+from .base import (Decision, LammpsPart, StencilSlot, Term, lammps_number, present_and_enabled,
+                   replaced, virial_args)
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
@@ -89,10 +89,13 @@ class Stretch(Term):
 
     @classmethod
     def lammps(cls, scene):
-        # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2
-        return LammpsPart("bond_style harmonic (type 1)",
-                          {"K": 0.5 * cls.spring_constant(scene.youngs_2d), "r0": 1.0},
-                          "c_estretch")
+        # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2; bond type 1: the sheet's bonds
+        K, r0 = 0.5 * cls.spring_constant(scene.youngs_2d), 1.0
+        return LammpsPart(
+            "bond_style harmonic (type 1)", {"K": K, "r0": r0}, "c_estretch", section="bond",
+            label="stretch (type 1)", head=BOND_HEAD,
+            lines=lambda acting: [f"bond_coeff      1 {lammps_number(K if acting else 0.0)} "
+                                  f"{lammps_number(r0)}"])
 
     def compute(self, pos, box, fbuf, ebuf, vbuf=None):
         if len(self.bonds) == 0:
