@@ -1,19 +1,27 @@
-"""Adding a term is one module and one registry line (issue 15): a toy term, defined and
+"""Adding a term is one module and one registry line (issues 15, 23): a toy term, defined and
 registered from this file alone, is decided, built, logged, used in forces and energies, gets
-Hessian blocks and an omega bound, and is refused by the LAMMPS export with its reason.
+Hessian blocks and an omega bound, and is refused by the LAMMPS export with its reason; a
+second toy declares its own ``[physics]`` switch, a stencil slot (it runs inside the fused
+lattice pass) and its LAMMPS lines, with no change anywhere else.
 
 The toy: a uniform vertical field on the sheet, ``U = f sum_sheet z_i`` (force ``-f`` along z
 on every sheet particle): its Hessian is exactly zero and so is its stiffness bound.
 """
 from __future__ import annotations
 
+import dataclasses
+
+import numba as nb
 import numpy as np
 import pytest
 
-from mdfilm.config import ConfigError, parse_config
-from mdfilm.forces import TERMS, Decision, Term, register, unregister
+from mdfilm.config import ConfigError, Physics, parse_config
+from mdfilm.forces import (TERMS, Decision, LammpsPart, StencilSlot, Term, physics_switches,
+                           register, switch_value, unregister)
+from mdfilm.forces.base import forced, lammps_number
 from mdfilm.precondition import block_jacobi
 from mdfilm.scene import Scene
+from mdfilm.system import System
 
 from run_configs import tiny_config
 
@@ -143,3 +151,115 @@ def test_registry_refuses_a_clash_and_cleans_up(registered):
         register(Clash)
     unregister("uniform_field")
     assert "uniform_field" not in TERMS
+
+
+# ---------------------------------------------------------------------------------------------
+# a toy with its own [physics] switch, a stencil slot and LAMMPS lines
+@nb.njit(inline="always")
+def _field_site(x, y, z, w, p):
+    """The toy's energy and force on one sheet particle (``p[0] = f``, ``w`` its weight)."""
+    return p[0] * w * z, 0.0, 0.0, -p[0] * w
+
+
+class FusedField(UniformField):
+    """:class:`UniformField` with a switch, fused into the lattice stencil, exported."""
+
+    name = "fused_field"
+    physics_switch = "fused_field"
+    stencil = StencilSlot("site", params=("strength",), topology="members", site=_field_site)
+
+    @classmethod
+    def enabled(cls, config):
+        return forced(switch_value(config, cls.physics_switch), cls.name)
+
+    @classmethod
+    def decide(cls, scene):
+        return cls.enabled(scene.config) or super().decide(scene)
+
+    @classmethod
+    def lammps(cls, scene):
+        # fix addforce's energy is -x . f = f z per sheet atom, the toy's
+        f = lammps_number(-STRENGTH)
+
+        def lines(acting):
+            return ([f"fix             fused_field sheet addforce 0.0 0.0 {f}",
+                     "fix_modify      fused_field energy yes", ""] if acting else [])
+
+        return LammpsPart("fix addforce", {"f": STRENGTH}, "f_fused_field", section="fix",
+                          lines=lines)
+
+
+@dataclasses.dataclass(frozen=True)
+class ToyPhysics(Physics):
+    """A ``[physics]`` table carrying the toy's switch (as the config will, once it reads
+    the switches terms declare: see the pending test below)."""
+
+    fused_field: str = "auto"
+
+
+def with_switch(cfg, value):
+    return dataclasses.replace(cfg, physics=ToyPhysics(**dataclasses.asdict(cfg.physics),
+                                                       fused_field=value))
+
+
+@pytest.fixture
+def fused_registered():
+    register(FusedField)
+    try:
+        yield
+    finally:
+        unregister(FusedField.name)
+
+
+def test_fused_toy_runs_in_the_stencil_as_on_its_scatter_kernel(fused_registered, cfg):
+    scene = Scene.from_config(cfg)
+    assert scene.decisions["fused_field"].on
+    system = scene.build_system(threads=1)
+    toy = system.term("fused_field")
+    plan, fused, rest = system.plan()
+    assert toy in fused and toy not in rest and "fused_field" in plan.terms
+    pos = system.pos.copy()
+    pos[:, 2] = 0.1 * np.random.default_rng(2).standard_normal(len(pos))
+    ref = System(pos, system.box, system.terms, threads=1, fused=False)
+    f_fused, f_ref = np.zeros_like(pos), np.zeros_like(pos)
+    e_fused = system.compute(pos, f_fused)
+    e_ref = ref.compute(pos, f_ref)
+    scale = np.abs(f_ref).max()
+    assert np.abs(f_fused - f_ref).max() <= 1e-12 * scale
+    assert e_fused == pytest.approx(e_ref, rel=1e-12)
+    sheet = scene.lattice.is_sheet
+    assert system.energies["fused_field"] == pytest.approx(STRENGTH * pos[sheet, 2].sum(),
+                                                           rel=1e-12)
+    # the toy alone, fused: exactly its field
+    f_toy = np.zeros_like(pos)
+    system.compute(pos, f_toy, [toy])
+    assert np.array_equal(f_toy[sheet, 2], np.full(sheet.sum(), -STRENGTH))
+    assert not f_toy[~sheet].any() and not f_toy[:, :2].any()
+
+
+def test_fused_toy_switch_is_its_own(fused_registered, cfg):
+    off = Scene.from_config(with_switch(cfg, "off"))
+    assert not off.decisions["fused_field"].on
+    assert off.decisions["fused_field"].reason == "[physics] fused_field = 'off'"
+    assert "fused_field" not in [t.name for t in off.build_terms()]
+    on = Scene.from_config(with_switch(cfg, "on"))
+    assert on.decisions["fused_field"].reason == "[physics] fused_field = 'on'"
+    assert physics_switches()["fused_field"] is FusedField
+
+
+def test_fused_toy_is_exported_with_its_lines(fused_registered, cfg, tmp_path):
+    from mdfilm.export_lammps import export_lammps
+
+    deck = export_lammps(cfg, tmp_path / "on")["input"].read_text()
+    assert "fix             fused_field sheet addforce 0.0 0.0 -0.01\n" in deck
+    assert "e_fused_field" in deck and "$(f_fused_field*v_Eu:%.12g)" in deck
+    off = export_lammps(with_switch(cfg, "off"), tmp_path / "off")["input"].read_text()
+    assert "fix             fused_field" not in off and "e_fused_field" not in off
+    assert "#   off fused_field     [physics] fused_field = 'off'" in off  # the decision, logged
+
+
+@pytest.mark.xfail(strict=True, reason="pending in mdfilm/config.py: [physics] does not yet "
+                   "accept the switches terms declare (mdfilm.forces.physics_switches)")
+def test_config_accepts_a_term_declared_switch(fused_registered):
+    cfg = parse_config(tiny_config(physics={"gravity": "linear", "fused_field": "off"}))
+    assert not Scene.from_config(cfg).decisions["fused_field"].on

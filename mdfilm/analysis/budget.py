@@ -51,13 +51,13 @@ import numpy as np
 from .stress import min_image
 
 __all__ = ["TermRoles", "classify_terms", "term_forces", "FrameBudget", "frame_budget",
-           "stress_flux", "edge_pull", "ring_slope", "compressive_zone", "CLOSURE_TOL",
-           "INDENTER"]
+           "stress_flux", "edge_pull", "ring_slope", "compressive_zone", "CLOSURE_TOL"]
 
 #: The budget closes when ``max_r |res(r)| / F`` is below this (issue 12: 2 %).
 CLOSURE_TOL = 0.02
-#: The probe's term name (fixed interface, DESIGN.md section 4).
-INDENTER = "indenter"
+#: The budget's key of the probe's part (its role, and its name in the budget's outputs:
+#: docs/FORCE_BUDGET.md); the probe itself is the term that says it is (``Term.is_probe``).
+PROBE_ROLE = "indenter"
 #: Jitter (in ``a``) of the lattice used to find which particles a term acts on.
 PROBE_JITTER = 0.05
 
@@ -77,7 +77,7 @@ class TermRoles:
 
     def to_dict(self) -> dict:
         return {"sheet": self.sheet, "liquid": self.liquid, "body": self.body,
-                "indenter": self.indenter}
+                PROBE_ROLE: self.indenter}
 
 
 def term_forces(system, pos: np.ndarray, terms=None) -> dict:
@@ -117,7 +117,7 @@ def classify_terms(system, positions: np.ndarray, is_sheet: np.ndarray,
     internal = [t for t in system.terms if t.internal]
     forces = term_forces(system, p, internal)
     for t in system.terms:
-        if t.name == INDENTER:
+        if t.is_probe:
             roles.indenter = t.name
         elif not t.internal:
             roles.body.append(t.name)
@@ -162,7 +162,7 @@ def _parts_factory(rho: np.ndarray, forces: dict, roles: TermRoles):
                 "sheet": sum((col[n] for n in roles.sheet), zero),
                 "liquid": sum((col[n] for n in roles.liquid), zero),
                 "gravity": sum((col[n] for n in roles.body), zero),
-                "indenter": -col[roles.indenter] if roles.indenter else zero,
+                PROBE_ROLE: -col[roles.indenter] if roles.indenter else zero,
                 "residual": -sums.sum(axis=1)}
 
     return parts
@@ -343,7 +343,7 @@ def frame_budget(system, roles: TermRoles, pos: np.ndarray, depth: float, is_she
     violated = [n for n in roles.sheet if np.any(forces[n][~sheet] != 0.0)]
     return FrameBudget(force=force, radii=radii, carried=grid["carried"],
                        sheet=grid["sheet"], liquid=grid["liquid"], gravity=grid["gravity"],
-                       indenter_in=grid["indenter"], residual=grid["residual"],
+                       indenter_in=grid[PROBE_ROLE], residual=grid["residual"],
                        flux_r=flux_r, flux_sheet=fs, flux_liquid=fl, edge=edge,
                        residual_total=float(-sum(f[:, 2].sum() for f in forces.values())),
                        contact_radius=float(rho[touched].max()) if touched.any() else 0.0,
@@ -437,7 +437,7 @@ def frame_summary(fb: FrameBudget, depth: float, units, scales, energies: dict,
             p = e[side]
             row[f"at_edge_{side}"] = {
                 "radius": (e["r_min"] if side == "inside" else e["r_max"]) * a,
-                **{k: _frac(p[k], F) for k in ("sheet", "liquid", "gravity", "indenter",
+                **{k: _frac(p[k], F) for k in ("sheet", "liquid", "gravity", PROBE_ROLE,
                                                 "residual")},
                 "by_term": {n: _frac(v, F) for n, v in p["carried"].items()}}
         if ms is not None:

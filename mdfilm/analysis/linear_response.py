@@ -144,7 +144,7 @@ def z_hessian(system, pos, terms=None, step: float = 1e-4, pattern=None) -> Hess
     once; each row's entry is attributed to the unique column of that colour the pattern links
     it to. Returns a :class:`HessianZ` with the construction checks."""
     if terms is None:
-        terms = [t for t in system.terms if t.name != "indenter"]
+        terms = [t for t in system.terms if not t.is_probe]
     pos = np.array(pos, dtype=np.float64, order="C")
     n = len(pos)
     if pattern is None:

@@ -309,8 +309,11 @@ def _frame_row(cx: _Context, ref, i, pos, depth, sp, hz) -> dict:
         "retraction": (ref.W0 - W) * a, "r_minus_w": cx.R - W * a,
     }
     E_ref, gname = ref.E, cx.sc.gravity_term
-    if E_ref is not None and "e_liquid_springs" in obs:
-        row["u_liquid_springs"] = obs["e_liquid_springs"] - E_ref.get("liquid_springs", 0.0)
+    # the bath's springs: the term that says it is (Term.bath_stiffness); its energy change is
+    # reported under the report's key u_liquid_springs
+    springs = next((t.name for t in cx.system.terms if t.bath_stiffness is not None), None)
+    if E_ref is not None and springs and f"e_{springs}" in obs:
+        row["u_liquid_springs"] = obs[f"e_{springs}"] - E_ref.get(springs, 0.0)
     if gname and f"e_{gname}" in obs:
         row["u_gravity"] = obs[f"e_{gname}"] - (E_ref.get(gname, 0.0) if E_ref else 0.0)
     for key, z in (("wrinkles_height", hz), ("wrinkles_hoop", hoop)):
