@@ -1,10 +1,10 @@
 """The simulated system: particles, box and the list of active force terms.
 
 The system holds state (positions, velocities) and composes the terms. :meth:`System.compute`
-evaluates the lattice terms (stretch, liquid springs, bending, linear gravity, tilted-triangle
-gravity, indenter) with the fused gather kernels of :mod:`mdfilm.forces.stencil` when the
-topology is the periodic lattice's (it always is for scenes built from :mod:`mdfilm.lattice`):
-one pass per particle, no scatter and no reduction. Any other term (contact, or a term the
+evaluates the terms that declare a stencil slot (:attr:`~mdfilm.forces.base.Term.stencil`)
+with the fused gather kernels of :mod:`mdfilm.forces.stencil` when the topology is the
+periodic lattice's (it always is for scenes built from :mod:`mdfilm.lattice`): one pass per
+particle, no scatter and no reduction. Any other term (one without a slot, or one the
 stencil cannot represent) adds into per-chunk scatter buffers through its own
 :meth:`~mdfilm.forces.base.Term.compute`, and the fused pass adds those buffers in as it
 writes the forces. Each term's energy is recorded either way. Integrators and protocols only

@@ -6,13 +6,15 @@ when a config switch rules it, ``decide``, ``build``, ``compute``,
 ``omega2_bound``/``omega2_of``, ``hessian_blocks``, ``hessian_sparse``, ``lammps``, and the
 optional hooks: ``save_state``/``restore_state``, ``touched``, ``check``,
 ``accepts_prediction``, ``pending_bytes``; the capabilities ``is_gravity``, ``is_probe``,
-``bath_stiffness``) and add it to the ``register`` loop below. Nothing else
-changes: the scene decides and builds the registered terms in the registry's order (the
-evaluation order and the order of the ``e_<term>`` columns), the system sums their
-``omega^2`` bounds, the block-Jacobi preconditioner their diagonal Hessian blocks, the Newton
-solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`) their sparse Hessians, and the
-LAMMPS export asks each one for its lines or its refusal.
-``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
+``bath_stiffness``; the declarations ``stencil``, ``physics_switch``, ``label``) and add it to
+the ``register`` loop below. Nothing else changes: the scene decides and builds the
+registered terms in the registry's order (the evaluation order and the order of the
+``e_<term>`` columns), the system sums their ``omega^2`` bounds and fuses those that declare
+a stencil slot into the lattice pass, the block-Jacobi preconditioner sums their diagonal
+Hessian blocks, the Newton solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`)
+their sparse Hessians, and the LAMMPS export asks each one for its lines or its refusal.
+``tests/test_toy_term.py`` proves it with terms registered from the test file alone, and
+``docs/TERMS.md`` describes each declaration.
 """
 from ._kernels import SQRT3
 from .area_liquid import AreaLiquid

@@ -17,7 +17,10 @@ term is one module and one registry line (:mod:`mdfilm.forces`):
   preconditioner, :mod:`mdfilm.precondition`);
 * :meth:`Term.hessian_sparse` — a sparse positive semi-definite approximation of its whole
   Hessian (the Newton solver's preconditioner, :mod:`mdfilm.hessian`);
-* :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`;
+* :meth:`Term.lammps` — its stock-LAMMPS translation (:class:`LammpsPart`: coefficients and
+  its lines of the input script), or :class:`LammpsRefusal`;
+* :attr:`Term.stencil` — how the fused lattice stencil evaluates it (:class:`StencilSlot`),
+  or None; :attr:`Term.physics_switch` — a ``[physics]`` switch it declares for itself;
 * optional hooks, with defaults that do nothing, so that no code outside ``mdfilm/forces``
   names a term: its restart state (:meth:`Term.save_state`/:meth:`Term.restore_state`), the
   particles it acts on (:meth:`Term.touched`), its checks after a record (:meth:`Term.check`)

@@ -164,9 +164,10 @@ class StencilPlan:
         # slot) of each fused term of the KINDS passes
         self._writes = [(t, _slot(t).params, KINDS[k][0]) for k, t in by.items()]
         self._slots = [(t.name, KINDS[k][1]) for k, t in by.items()]
-        # the site terms: weights (N per term), parameter vectors, per-chunk energies
+        # the site terms: weights (N per term), parameter vectors, per-chunk energies (without
+        # site terms one-element placeholders: the driver does not read them)
         ns = max(len(self.sites), 1)
-        self.sw = np.zeros((ns, n))
+        self.sw = np.zeros((len(self.sites), n) if self.sites else (1, 1))
         for s, t in enumerate(self.sites):
             self.sw[s] = _weights(t, n)
         self.sp = np.zeros((ns, max([len(_slot(t).params) for t in self.sites] + [1])))
