@@ -6,17 +6,19 @@ when a config switch rules it, ``decide``, ``build``, ``compute``,
 ``omega2_bound``/``omega2_of``, ``hessian_blocks``, ``hessian_sparse``, ``lammps``, and the
 optional hooks: ``save_state``/``restore_state``, ``touched``, ``check``,
 ``accepts_prediction``, ``pending_bytes``; the capabilities ``is_gravity``, ``is_probe``,
-``bath_stiffness``) and add it to the ``register`` loop below. Nothing else
-changes: the scene decides and builds the registered terms in the registry's order (the
-evaluation order and the order of the ``e_<term>`` columns), the system sums their
-``omega^2`` bounds, the block-Jacobi preconditioner their diagonal Hessian blocks, the Newton
-solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`) their sparse Hessians, and the
-LAMMPS export asks each one for its lines or its refusal.
-``tests/test_toy_term.py`` proves it with a term registered from the test file alone.
+``bath_stiffness``; the declarations ``stencil``, ``physics_switch``, ``label``) and add it to
+the ``register`` loop below. Nothing else changes: the scene decides and builds the
+registered terms in the registry's order (the evaluation order and the order of the
+``e_<term>`` columns), the system sums their ``omega^2`` bounds and fuses those that declare
+a stencil slot into the lattice pass, the block-Jacobi preconditioner sums their diagonal
+Hessian blocks, the Newton solver's preconditioner (:func:`mdfilm.hessian.stiff_hessian`)
+their sparse Hessians, and the LAMMPS export asks each one for its lines or its refusal.
+``tests/test_toy_term.py`` proves it with terms registered from the test file alone, and
+``docs/TERMS.md`` describes each declaration.
 """
 from ._kernels import SQRT3
 from .area_liquid import AreaLiquid
-from .base import Decision, LammpsPart, LammpsRefusal, Term
+from .base import Decision, LammpsPart, LammpsRefusal, StencilSlot, Term, switch_value
 from .bending import Bending
 from .contact import Contact
 from .gravity_linear import GravityLinear
@@ -62,6 +64,13 @@ def bath_stiffness(terms) -> float:
     return 1.0 / SQRT3
 
 
+def physics_switches() -> dict[str, type[Term]]:
+    """``[physics]`` key -> term class of the switches the registered terms declare for
+    themselves (:attr:`Term.physics_switch`: ``"auto" | "on" | "off"``, read with
+    :func:`~mdfilm.forces.base.switch_value`), for the config's validation."""
+    return {cls.physics_switch: cls for cls in TERMS.values() if cls.physics_switch}
+
+
 def unregister(name: str) -> None:
     """Remove a term class from the registry (tests that register a toy term)."""
     TERMS.pop(name, None)
@@ -72,6 +81,6 @@ for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Cont
     register(_cls)
 
 __all__ = ["TERMS", "register", "unregister", "gravity_of", "probe_of", "bath_stiffness",
-           "Term", "Decision", "LammpsPart",
+           "physics_switches", "switch_value", "Term", "Decision", "LammpsPart", "StencilSlot",
            "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
            "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]

@@ -17,7 +17,10 @@ term is one module and one registry line (:mod:`mdfilm.forces`):
   preconditioner, :mod:`mdfilm.precondition`);
 * :meth:`Term.hessian_sparse` — a sparse positive semi-definite approximation of its whole
   Hessian (the Newton solver's preconditioner, :mod:`mdfilm.hessian`);
-* :meth:`Term.lammps` — its stock-LAMMPS translation, or :class:`LammpsRefusal`;
+* :meth:`Term.lammps` — its stock-LAMMPS translation (:class:`LammpsPart`: coefficients and
+  its lines of the input script), or :class:`LammpsRefusal`;
+* :attr:`Term.stencil` — how the fused lattice stencil evaluates it (:class:`StencilSlot`),
+  or None; :attr:`Term.physics_switch` — a ``[physics]`` switch it declares for itself;
 * optional hooks, with defaults that do nothing, so that no code outside ``mdfilm/forces``
   names a term: its restart state (:meth:`Term.save_state`/:meth:`Term.restore_state`), the
   particles it acts on (:meth:`Term.touched`), its checks after a record (:meth:`Term.check`)
@@ -67,6 +70,16 @@ def other_model(key: str, model: str, native: str, carrier: str) -> Decision | N
     return None if model == native else Decision(False, f"{key} = {model!r}: {carrier}")
 
 
+def switch_value(config, key: str) -> str:
+    """The value of the ``[physics] key`` switch in ``config``: the ``[physics]`` table's own
+    field of that name, else its ``switches`` mapping (the switches terms declare,
+    :attr:`Term.physics_switch`), else ``"auto"``."""
+    phy = config.physics
+    if hasattr(phy, key):
+        return getattr(phy, key)
+    return dict(getattr(phy, "switches", None) or {}).get(key, "auto")
+
+
 def present_and_enabled(cls, scene, present: bool, on_reason: str, off_reason: str
                         ) -> Decision:
     """The usual decision: off (``off_reason``) when the scene lacks what the term acts on
@@ -88,17 +101,88 @@ class LammpsRefusal(Exception):
         self.key, self.value, self.expected, self.hint = key, value, expected, hint
 
 
+#: The sections of the LAMMPS force field a term's lines go to (:attr:`LammpsPart.section`),
+#: in the order ``mdfilm.export_lammps`` writes them; ``"probe"`` is the moving probe's
+#: (written by the protocol, with the depth it is at)
+LAMMPS_SECTIONS = ("bond", "dihedral", "pair", "fix", "probe")
+
+
+def lammps_number(x) -> str:
+    """A float for a LAMMPS input script, exact (``repr`` round-trips)."""
+    return repr(float(x))
+
+
+def _no_lines(acting):
+    return []
+
+
 @dataclass
 class LammpsPart:
     """A term's translation to stock LAMMPS (reduced units, ``units lj``).
 
     ``style``: the LAMMPS style that implements it (for the script's header); ``coeffs``: its
-    coefficients (``mdfilm.export_lammps`` writes them); ``energy``: the thermo expression of
-    its energy (a ``force.csv`` column), or None when LAMMPS cannot report it alone."""
+    coefficients; ``energy``: the thermo expression of its energy (a ``force.csv`` column), or
+    None when LAMMPS cannot report it alone.
+
+    Its lines of the force field: ``section`` (one of :data:`LAMMPS_SECTIONS`) and
+    ``lines(acting)``, the term's lines there when it acts (``acting`` true) or is present
+    but switched off to isolate another term (coefficients zero, or no lines). A section whose
+    terms share one style writes, before their lines, ``# <labels joined by " and ">:
+    <head[0]>`` then ``head[1:]`` (``label``, ``head`` of the parts that have a ``head``); a
+    section where no term writes a line writes the first ``idle`` lines of its parts instead.
+    ``present_only``: its lines are written only when the term is in the scene (else also for
+    an absent term, with zero coefficients, as its bonds are in the data file anyway).
+    ``comm``: the ghost cut-off its interactions need when it acts (``comm_modify``).
+    ``dihedrals``: the (nd, 4) dihedrals it adds to the data file when in the scene.
+    ``group``: the LAMMPS group it acts on (a gravity term's: the lifted volume's atoms).
+
+    The probe (``section = "probe"``): ``lines(depth)`` its lines at the depth expression
+    ``depth``; ``force`` the thermo expression of its force on the film (z), ``size`` its
+    radius (the quasi-static sub-step's scale).
+    """
 
     style: str
     coeffs: dict = field(default_factory=dict)
     energy: str | None = None
+    section: str = "fix"
+    lines: object = _no_lines
+    label: str = ""
+    head: tuple = ()
+    idle: tuple = ()
+    present_only: bool = False
+    comm: float = 0.0
+    dihedrals: object = None
+    group: str | None = None
+    force: str | None = None
+    size: float = 0.0
+
+
+@dataclass(frozen=True)
+class StencilSlot:
+    """How the fused lattice stencil (:mod:`mdfilm.forces.stencil`) evaluates a term: the
+    term's class declares it as :attr:`Term.stencil`.
+
+    ``kind``: the stencil pass that evaluates it, one of
+    :data:`mdfilm.forces.stencil.kernels.KINDS` (each a formula the stencil gathers: a
+    rest-length spring per lattice bond, a zero-rest-length spring, a hinge, a per-particle
+    height spring, a sphere's push, a tilted triangle's weight; or ``"site"``, any
+    per-particle function). ``params``: the names of the term's attributes that hold the
+    pass's parameters, in the pass's order (read at every evaluation, so a term may change
+    them between calls). ``topology``: the attribute holding what the term acts on (its
+    bonds, hinges, members or triangles), checked against the lattice when the plan is built
+    and watched for replacement. ``site`` (kind ``"site"`` only): an ``@njit`` function
+    ``site(x, y, z, w, p) -> (e, fx, fy, fz)`` of one particle's position, its weight ``w``
+    (how many times it is listed in ``topology``, never 0) and the parameter vector ``p``
+    (``params``' values, float64), returning its energy and force.
+
+    Only the class that declares the slot is fused: a subclass (which may change the physics)
+    runs on its own scatter kernel unless it declares a slot of its own.
+    """
+
+    kind: str
+    params: tuple = ()
+    topology: str | None = None
+    site: object = None
 
 
 class Term:
@@ -116,6 +200,15 @@ class Term:
     is_gravity: ClassVar[bool] = False
     #: True for the probe: its ``depth`` the protocols move, its ``reaction`` the measured force
     is_probe: ClassVar[bool] = False
+    #: How the fused lattice stencil evaluates the term (:class:`StencilSlot`), or None: the
+    #: term runs on its own scatter kernel (:meth:`compute`) only
+    stencil: ClassVar[StencilSlot | None] = None
+    #: The ``[physics]`` key of an ``"auto" | "on" | "off"`` switch the term declares for
+    #: itself (read by :func:`switch_value`), or None
+    physics_switch: ClassVar[str | None] = None
+    #: Column label of the term in tables (the benchmark's), at most 7 characters; default the
+    #: name
+    label: ClassVar[str | None] = None
 
     # -- the scene's questions (classmethods: asked before the term exists) ---------------
     @classmethod
