@@ -258,8 +258,6 @@ def test_fused_toy_is_exported_with_its_lines(fused_registered, cfg, tmp_path):
     assert "#   off fused_field     [physics] fused_field = 'off'" in off  # the decision, logged
 
 
-@pytest.mark.xfail(strict=True, reason="pending in mdfilm/config.py: [physics] does not yet "
-                   "accept the switches terms declare (mdfilm.forces.physics_switches)")
 def test_config_accepts_a_term_declared_switch(fused_registered):
     cfg = parse_config(tiny_config(physics={"gravity": "linear", "fused_field": "off"}))
     assert not Scene.from_config(cfg).decisions["fused_field"].on
