@@ -72,16 +72,6 @@ class _State:
     n_reject: int = 0    #: consecutive rejections
 
 
-def _project(system, v3: np.ndarray) -> None:
-    """Remove the sheet's and the bath's mean in-plane part of ``v3`` ((N, 3), in place), as
-    the force function does (the whole system's when there is only one group)."""
-    n_sheet = int(system.is_sheet.sum())
-    if 0 < n_sheet < len(v3):
-        system.remove_sheet_and_bath_mean_xy(v3)
-    else:
-        system.remove_mean_xy(v3)
-
-
 def _boundary(zz: float, zd: float, dd: float, delta: float) -> float:
     """tau >= 0 with ||z + tau d|| = delta, from ``z.Wz``, ``z.Wd``, ``d.Wd``."""
     disc = max(zd * zd - dd * (zz - delta * delta), 0.0)
@@ -168,7 +158,7 @@ class NewtonTR:
         """``P M^-1 r`` (flat (3N,)); P removes the groups' mean in-plane part, as the force
         function does, so the direction stays in the constrained subspace."""
         y = self.pc.apply(r)
-        _project(self.system, y)
+        self.system.remove_held_means(y)
         return y.reshape(-1)
 
     def _hvp(self, x: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -180,8 +180,6 @@ class Simulation(_Guards):
         self.system = system if system is not None else scene.build_system()
         self.log = log or (lambda s: None)
         self.indenter = probe_of(self.system.terms)
-        n_sheet = int(self.system.is_sheet.sum())
-        self._hold_groups = 0 < n_sheet < len(self.system.pos)
         g = scene.gravity_term
         self.gravity = self.system.term(g) if g else None
         self.records: list[Record] = []
@@ -262,11 +260,7 @@ class Simulation(_Guards):
         of mass was held. So the sheet's and the bath's centres of mass are each held fixed in
         x and y (constraints, not forces: at an axisymmetric state both removed means vanish;
         the indenter's reaction and all energies are untouched)."""
-        e = self.system.compute(pos, out)
-        if self._hold_groups:
-            self.system.remove_sheet_and_bath_mean_xy(out)
-        else:
-            self.system.remove_mean_xy(out)
+        e = self.system.constrained_forces(pos, out)
         self._n_eval += 1
         if self._n_eval % GUARD_EVERY == 0:
             self._guard_motion(pos, e, out)

@@ -190,6 +190,7 @@ class System:
         self._vbuf = None
         self._plans: dict = {}  # tuple of term ids -> (StencilPlan or None, fused, rest)
         self._msbuf = None
+        self._n_sheet = None  # sheet particles (remove_held_means), counted once
 
     @property
     def _fbuf(self) -> np.ndarray:
@@ -339,6 +340,25 @@ class System:
             inv = np.where(counts > 0, 1.0 / np.maximum(counts, 1.0), 0.0)
             g = self._groups = (labels, inv, np.zeros((MEAN_CHUNKS, 2, 2)))
         return _remove_group_mean_xy(out, g[0], g[1], g[2])
+
+    def remove_held_means(self, out: np.ndarray) -> None:
+        """The quasi-static constraints, in place on ``out`` (N, 3): the sheet's and the bath's
+        mean in-plane parts removed (:meth:`remove_sheet_and_bath_mean_xy`) when the system
+        has both, else the whole system's (:meth:`remove_mean_xy`). Applied to forces by
+        :meth:`constrained_forces` and to search directions by the Newton solver."""
+        if self._n_sheet is None:
+            self._n_sheet = int(np.count_nonzero(self.is_sheet))
+        if 0 < self._n_sheet < len(out):
+            self.remove_sheet_and_bath_mean_xy(out)
+        else:
+            self.remove_mean_xy(out)
+
+    def constrained_forces(self, pos: np.ndarray, out: np.ndarray) -> float:
+        """Forces at ``pos`` into ``out`` with :meth:`remove_held_means` applied; returns the
+        energy. What every quasi-static minimiser relaxes."""
+        e = self.compute(pos, out)
+        self.remove_held_means(out)
+        return e
 
     def virial(self, pos: np.ndarray | None = None, terms: list[Term] | None = None,
                internal_only: bool = True) -> np.ndarray:

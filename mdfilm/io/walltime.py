@@ -66,15 +66,7 @@ def time_iteration(sim, budget_s: float = 0.5, batches: int = 5) -> tuple[float,
     system = sim.system
     pos = system.pos.copy()
     f = np.zeros_like(pos)
-    hold = getattr(sim, "_hold_groups", False)
-
-    def force(x, out):
-        e = system.compute(x, out)
-        if hold:
-            system.remove_sheet_and_bath_mean_xy(out)
-        else:
-            system.remove_mean_xy(out)
-        return e
+    force = system.constrained_forces
 
     h = 1e-9 / max(system.omega_max(), 1e-300)
     fire = FIRE(force, pos, mass=system.mass, dt=h, dt_max=h, dt_min=h, ftol=0.0)
