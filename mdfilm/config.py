@@ -686,11 +686,14 @@ class Config:
     def identity(self) -> dict[str, dict[str, Any]]:
         """:meth:`to_dict` less the keys that cannot change this config's run: on the uniform
         lattice, the graded mesh's own ``[domain]`` keys (so a lattice scene's identity, e.g.
-        a sweep's config hash, is what it was before the mesh layer)."""
+        a sweep's config hash, is what it was before the mesh layer); ``protocol.levels``
+        unless ``solver = "sequenced"`` reads it."""
         d = self.to_dict()
         if self.domain.mesh == "lattice":
             for k in GRADED_ONLY_KEYS:
                 d["domain"].pop(k, None)
+        if self.protocol.solver != "sequenced":
+            d["protocol"].pop("levels", None)
         return d
 
     def to_toml(self) -> str:

@@ -40,7 +40,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .forces._kernels import chunk_bounds
+from .forces._kernels import chunk_bounds, sum_chunk_pairs
 from .rng import NOISE_KINDS, normal, step_key, uniform_pm
 
 # Vectorisation needs reassociation (for the sums) and allows contraction (FMA); no flag that
@@ -143,12 +143,7 @@ def _kick_flat(v, f, hm, sbuf):
         a, b = _kick_range(v, f, lo, hi, hm)
         sbuf[c, 0] = a
         sbuf[c, 1] = b
-    s0 = 0.0
-    s1 = 0.0
-    for c in range(nchunk):
-        s0 += sbuf[c, 0]
-        s1 += sbuf[c, 1]
-    return s0, s1
+    return sum_chunk_pairs(sbuf)
 
 
 def _flat(a: np.ndarray) -> np.ndarray | None:
@@ -464,8 +459,62 @@ class FireSchedule:
         return True
 
 
-class FIRE:
-    """FIRE 2.0 minimiser.
+class Minimizer:
+    """The run loop of a quasi-static minimiser, in the shape of ASE's ``Optimizer``: it owns
+    the iteration count, the convergence test (the largest per-particle force below ``ftol``
+    and ``extra_stop()``, e.g. Archimedes' balance), the progress snapshots that a mid-depth
+    checkpoint resumes from, and the result; a subclass supplies the state and the step.
+
+    Subclass interface:
+
+    * ``initialize(resume)``: reset (or, from a ``snapshot``, restore) the iteration state and
+      evaluate the forces; sets ``energy`` and ``fmax2`` (the largest squared force).
+    * ``step(it) -> bool``: one iteration from iteration ``it`` (one force evaluation),
+      updating ``energy`` and ``fmax2``; False when the minimiser gives up (stalled).
+    * ``snapshot_due(it) -> bool`` and ``snapshot(it) -> dict``: when, after iteration ``it``,
+      to offer ``progress`` a snapshot, and what it holds besides ``pos`` (``it`` included).
+    """
+
+    energy: float = 0.0
+    fmax2: float = np.inf
+
+    def initialize(self, resume: dict | None) -> None:
+        raise NotImplementedError
+
+    def step(self, it: int) -> bool:
+        raise NotImplementedError
+
+    def snapshot_due(self, it: int) -> bool:
+        return it % PROGRESS_EVERY == 0
+
+    def snapshot(self, it: int) -> dict:
+        raise NotImplementedError
+
+    def converged(self) -> bool:
+        return self.fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop())
+
+    def minimize(self, max_iter: int | None = None, resume: dict | None = None) -> FireResult:
+        """Relax ``pos`` in place. ``resume``: a snapshot passed to ``progress`` (with ``pos``
+        as it was then) continues that minimisation bit for bit."""
+        max_iter = self.max_iter if max_iter is None else int(max_iter)
+        self.initialize(resume)
+        it = 0 if resume is None else int(resume["it"])
+        while it < max_iter:
+            if self.converged():
+                self.total_iter += it
+                return FireResult(True, it, float(np.sqrt(self.fmax2)), self.energy)
+            if not self.step(it):
+                break
+            it += 1
+            if self.progress is not None and self.snapshot_due(it):
+                self.progress(lambda it=it: self.snapshot(it))
+        self.total_iter += it
+        return FireResult(bool(self.fmax2 < self.ftol**2), it, float(np.sqrt(self.fmax2)),
+                          self.energy)
+
+
+class FIRE(Minimizer):
+    """FIRE 2.0 minimiser (unit or scalar masses).
 
     Parameters
     ----------
@@ -504,48 +553,41 @@ class FIRE:
         self.extra_stop = extra_stop
         self.total_iter = 0
 
-    def minimize(self, max_iter: int | None = None, resume: dict | None = None) -> FireResult:
-        """Relax ``pos``. ``resume``: a ``snapshot()`` passed to ``progress`` (with ``pos``
-        as it was then) continues that minimisation bit for bit."""
-        max_iter = self.max_iter if max_iter is None else int(max_iter)
-        pos, vel, f = self.pos, self.vel, self.f
-        vel[:] = 0.0  # state reset: the indenter moved (DESIGN: reset after each move)
-        sched = FireSchedule(self)
+    def initialize(self, resume: dict | None) -> None:
+        self.vel[:] = 0.0  # state reset: the indenter moved (DESIGN: reset after each move)
+        self.sched = FireSchedule(self)
         if resume is not None:
-            vel[:] = resume["vel"]
-            sched.restore(resume)
-        energy = self.force_fn(pos, f)
+            self.vel[:] = resume["vel"]
+            self.sched.restore(resume)
+        self.energy = self.force_fn(self.pos, self.f)
         # the reductions (P, |v|, |F|) sum in a fixed number of chunks, whatever the thread
         # count, so a minimisation is bitwise the same serial and parallel
-        sb4 = np.zeros((REDUCE_CHUNKS, 4))
-        sb1 = np.zeros(REDUCE_CHUNKS)
-        nthr = nb.get_num_threads()  # the elementwise passes: set by the force function
-        p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
-        it = 0 if resume is None else int(resume["it"])
-        while it < max_iter:
-            if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
-                self.total_iter += it
-                return FireResult(True, it, float(np.sqrt(fmax2)), energy)
-            if sched.update(p, it):
-                if sched.stalled:
-                    break
-                _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
-                vel[:] = 0.0
-                p = v2 = 0.0
-            dt, alpha = sched.dt, sched.alpha
-            # |v + dt/m F|^2 from the sums of the last stats pass: kick, mix and drift are then
-            # one pass over the particles
-            dtm = dt / self.mass
-            vnorm = np.sqrt(max(v2 + 2.0 * dtm * p + dtm * dtm * f2, 0.0))
-            fnorm = np.sqrt(f2)
-            mix = alpha * vnorm / fnorm if fnorm > 0.0 else 0.0
-            _fire_step(pos, vel, f, dtm, dt, alpha, mix, nthr)
-            energy = self.force_fn(pos, f)
-            p, v2, f2, fmax2 = _fire_stats(vel, f, sb4)
-            it += 1
-            if self.progress is not None and it % PROGRESS_EVERY == 0:
-                # (pos, vel, the schedule, it) is all of the loop's state: f and the sums
-                # are recomputed from pos and vel on resumption, to the same bits
-                self.progress(lambda: {"vel": vel.copy(), "it": it, **sched.state()})
-        self.total_iter += it
-        return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)
+        self._sb4 = np.zeros((REDUCE_CHUNKS, 4))
+        self._nthr = nb.get_num_threads()  # the elementwise passes: set by the force function
+        self._p, self._v2, self._f2, self.fmax2 = _fire_stats(self.vel, self.f, self._sb4)
+
+    def step(self, it: int) -> bool:
+        pos, vel, f, sched = self.pos, self.vel, self.f, self.sched
+        p, v2, f2 = self._p, self._v2, self._f2
+        if sched.update(p, it):
+            if sched.stalled:
+                return False
+            _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
+            vel[:] = 0.0
+            p = v2 = 0.0
+        dt, alpha = sched.dt, sched.alpha
+        # |v + dt/m F|^2 from the sums of the last stats pass: kick, mix and drift are then
+        # one pass over the particles
+        dtm = dt / self.mass
+        vnorm = np.sqrt(max(v2 + 2.0 * dtm * p + dtm * dtm * f2, 0.0))
+        fnorm = np.sqrt(f2)
+        mix = alpha * vnorm / fnorm if fnorm > 0.0 else 0.0
+        _fire_step(pos, vel, f, dtm, dt, alpha, mix, self._nthr)
+        self.energy = self.force_fn(pos, f)
+        self._p, self._v2, self._f2, self.fmax2 = _fire_stats(vel, f, self._sb4)
+        return True
+
+    def snapshot(self, it: int) -> dict:
+        # (pos, vel, the schedule, it) is all of the loop's state: f and the sums are
+        # recomputed from pos and vel on resumption, to the same bits
+        return {"vel": self.vel.copy(), "it": it, **self.sched.state()}

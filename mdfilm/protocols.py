@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .integrate import FIRE, Langevin
+from .integrate import FIRE, Langevin, Minimizer
 from .relax import PreconditionedFIRE
 
 #: Largest penetration of a particle into the probe (in units of max(R_i, a)) accepted for a
@@ -151,10 +151,10 @@ class FireRelax:
     @property
     def mid_depth(self) -> bool:
         """Whether the minimiser offers and resumes mid-depth checkpoints: FIRE and the
-        preconditioned FIRE do; a minimiser put in their place (the Newton strategy's
-        :class:`~mdfilm.newton.NewtonRelax`) does not, and then none is offered, not even
+        preconditioned FIRE do (every :class:`~mdfilm.integrate.Minimizer`); a minimiser put
+        in their place (the Newton strategy's :class:`~mdfilm.newton.NewtonRelax`) does not, and then none is offered, not even
         from its FIRE fallback (its iteration count would not resume)."""
-        return isinstance(self.fire, (FIRE, PreconditionedFIRE))
+        return isinstance(self.fire, Minimizer)
 
     def _offer(self, snapshot) -> None:
         """The minimiser's progress call: offer a mid-depth checkpoint."""

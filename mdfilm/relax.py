@@ -13,7 +13,7 @@ import numba as nb
 import numpy as np
 from numba import prange
 
-from .integrate import PROGRESS_EVERY, FireResult, FireSchedule, _axpy
+from .integrate import PROGRESS_EVERY, FireSchedule, Minimizer, _axpy
 from .precondition import block_jacobi
 
 
@@ -59,7 +59,7 @@ def _md(pos, vel, f, pinv, dt, alpha, dnorm):
         pos[i, 2] += dt * vel[i, 2]
 
 
-class PreconditionedFIRE:
+class PreconditionedFIRE(Minimizer):
     """FIRE 2.0 with block-Jacobi masses, built at every :meth:`minimize` call and rebuilt
     every ``rebuild_every`` iterations as the geometry changes, or, with ``rebuild_every =
     None``, frozen for the call (built after its first force evaluation, so that they know
@@ -100,53 +100,52 @@ class PreconditionedFIRE:
     def _n_builds(self) -> int:
         return sum(t.nlist.n_builds for t in self.system.terms if hasattr(t, "nlist"))
 
-    def minimize(self, max_iter: int | None = None, resume: dict | None = None) -> FireResult:
-        """As :meth:`mdfilm.integrate.FIRE.minimize` (``resume``: a progress snapshot)."""
-        max_iter = self.max_iter if max_iter is None else int(max_iter)
+    def initialize(self, resume: dict | None) -> None:
         pos, vel, f = self.pos, self.vel, self.f
         vel[:] = 0.0
-        sched = FireSchedule(self)
+        self.sched = FireSchedule(self)
         if resume is not None:  # the snapshot was taken right after a rebuild
             vel[:] = resume["vel"]
-            sched.restore(resume)
+            self.sched.restore(resume)
         if resume is None and self.rebuild_every is not None:
-            pinv = block_jacobi(self.system, pos)
-            n_builds = self._n_builds()
-            energy = self.force_fn(pos, f)
+            self.pinv = block_jacobi(self.system, pos)
+            self._builds = self._n_builds()
+            self.energy = self.force_fn(pos, f)
         else:  # forces first: the masses then know the probe's contact (its reaction)
-            energy = self.force_fn(pos, f)
+            self.energy = self.force_fn(pos, f)
             frozen = resume is not None and "pinv" in resume
-            pinv = np.array(resume["pinv"]) if frozen else block_jacobi(self.system, pos)
-            n_builds = self._n_builds()
-        p, d2, fmax2 = _stats(vel, f, pinv)
-        it = 0 if resume is None else int(resume["it"])
-        while it < max_iter:
-            if fmax2 < self.ftol**2 and (self.extra_stop is None or self.extra_stop()):
-                self.total_iter += it
-                return FireResult(True, it, float(np.sqrt(fmax2)), energy)
-            if sched.update(p, it):
-                if sched.stalled:
-                    break
-                _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
-                vel[:] = 0.0
-            _md(pos, vel, f, pinv, sched.dt, sched.alpha, np.sqrt(d2))
-            energy = self.force_fn(pos, f)
-            it += 1
-            nb = self._n_builds()
-            periodic = self.rebuild_every is not None and it % self.rebuild_every == 0
-            if periodic or nb != n_builds:
-                # geometry changed, or new contact pairs appeared: a pair meeting a particle
-                # whose mass does not know its stiffness would be integrated unstably
-                pinv = block_jacobi(self.system, pos)
-                n_builds = nb
-            p, d2, fmax2 = _stats(vel, f, pinv)
-            if self.progress is None:
-                continue
-            if periodic:
-                self.progress(lambda: {"vel": vel.copy(), "it": it, **sched.state()})
-            elif self.rebuild_every is None and it % PROGRESS_EVERY == 0:
-                # frozen masses: they are part of the loop's state
-                self.progress(lambda: {"vel": vel.copy(), "it": it, "pinv": pinv.copy(),
-                                       **sched.state()})
-        self.total_iter += it
-        return FireResult(bool(fmax2 < self.ftol**2), it, float(np.sqrt(fmax2)), energy)
+            self.pinv = np.array(resume["pinv"]) if frozen else block_jacobi(self.system, pos)
+            self._builds = self._n_builds()
+        self._p, self._d2, self.fmax2 = _stats(vel, f, self.pinv)
+
+    def step(self, it: int) -> bool:
+        pos, vel, f, sched = self.pos, self.vel, self.f, self.sched
+        if sched.update(self._p, it):
+            if sched.stalled:
+                return False
+            _axpy(pos, vel, -0.5 * sched.dt)  # inertia correction
+            vel[:] = 0.0
+        _md(pos, vel, f, self.pinv, sched.dt, sched.alpha, np.sqrt(self._d2))
+        self.energy = self.force_fn(pos, f)
+        nb = self._n_builds()
+        if self._periodic(it + 1) or nb != self._builds:
+            # geometry changed, or new contact pairs appeared: a pair meeting a particle
+            # whose mass does not know its stiffness would be integrated unstably
+            self.pinv = block_jacobi(self.system, pos)
+            self._builds = nb
+        self._p, self._d2, self.fmax2 = _stats(vel, f, self.pinv)
+        return True
+
+    def _periodic(self, it: int) -> bool:
+        return self.rebuild_every is not None and it % self.rebuild_every == 0
+
+    def snapshot_due(self, it: int) -> bool:
+        # right after a periodic rebuild (the masses are then a function of pos), or with
+        # frozen masses every PROGRESS_EVERY iterations (the masses are in the snapshot)
+        return self._periodic(it) or (self.rebuild_every is None and it % PROGRESS_EVERY == 0)
+
+    def snapshot(self, it: int) -> dict:
+        snap = {"vel": self.vel.copy(), "it": it, **self.sched.state()}
+        if self.rebuild_every is None:
+            snap["pinv"] = self.pinv.copy()
+        return snap

@@ -16,7 +16,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from .forces._kernels import chunk_bounds, reduce_chunks, zero3
+from .forces._kernels import chunk_bounds, reduce_chunks, sum_chunk_pairs, zero3
 from .forces.stencil import build_plan
 from .forces.base import Term
 from .threads import ThreadGovernor
@@ -41,11 +41,7 @@ def _remove_mean_xy(out, sbuf):
             sy += out[i, 1]
         sbuf[c, 0] = sx
         sbuf[c, 1] = sy
-    mx = 0.0
-    my = 0.0
-    for c in range(nchunk):
-        mx += sbuf[c, 0]
-        my += sbuf[c, 1]
+    mx, my = sum_chunk_pairs(sbuf)
     mx /= n
     my /= n
     for c in prange(nchunk):

@@ -37,6 +37,19 @@ def chunk_bounds(c, nchunk, n):
 
 
 @nb.njit(inline="always", cache=True)
+def sum_chunk_pairs(sbuf):
+    """``(sum_c sbuf[c, 0], sum_c sbuf[c, 1])`` in chunk order: the serial tail of a
+    two-sum reduction over static chunks (a fixed order, so the sums round the same way for
+    any thread count)."""
+    s0 = 0.0
+    s1 = 0.0
+    for c in range(sbuf.shape[0]):
+        s0 += sbuf[c, 0]
+        s1 += sbuf[c, 1]
+    return s0, s1
+
+
+@nb.njit(inline="always", cache=True)
 def pair_vector(pos, i, j, Lx, Ly, iLx, iLy):
     """``r_j - r_i``, minimum-imaged in x and y (z is not periodic)."""
     return (min_image(pos[j, 0] - pos[i, 0], Lx, iLx), min_image(pos[j, 1] - pos[i, 1], Ly, iLy),
