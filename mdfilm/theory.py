@@ -680,7 +680,26 @@ def _guess_splines():
 
 
 @dataclass(frozen=True)
-class GeometricProfile:
+class _SheetSolution:
+    """The quantities every geometric-model solution carries, whatever the probe: the lifted
+    volume, the two energies, the edge retraction, the far-field amplitude and the Newton shots
+    used (units and meaning as in :class:`GeometricProfile`)."""
+
+    volume: float
+    u_gravity: float
+    u_surface: float
+    retraction: float
+    amplitude: float
+    iterations: int
+
+    @property
+    def energy(self) -> float:
+        """u_gravity + u_surface (units gamma R l_curv)."""
+        return self.u_gravity + self.u_surface
+
+
+@dataclass(frozen=True)
+class GeometricProfile(_SheetSolution):
     """Solution of the geometric model in dimensionless units.
 
     Units: lengths in l_curv, forces in gamma R, energies in gamma R l_curv (= rho g l_curv^4),
@@ -727,17 +746,6 @@ class GeometricProfile:
     alpha: float
     complement_angle: float
     force: float
-    volume: float
-    u_gravity: float
-    u_surface: float
-    retraction: float
-    amplitude: float
-    iterations: int
-
-    @property
-    def energy(self) -> float:
-        """u_gravity + u_surface (units gamma R l_curv)."""
-        return self.u_gravity + self.u_surface
 
 
 def solve_profile(delta_over_lcurv, *, r_eval=None, guess=None, max_iter=40) -> GeometricProfile:
@@ -1108,7 +1116,7 @@ def _sphere_guess(d: float):
 
 
 @dataclass(frozen=True)
-class SphereProfile:
+class SphereProfile(_SheetSolution):
     """Solution of the geometric model with a spherical probe, in dimensionless units.
 
     Units as :class:`GeometricProfile`: lengths in l_curv, forces in gamma R, energies in
@@ -1155,17 +1163,6 @@ class SphereProfile:
     contact_height: float
     force: float
     force_contact_line: float
-    volume: float
-    u_gravity: float
-    u_surface: float
-    retraction: float
-    amplitude: float
-    iterations: int
-
-    @property
-    def energy(self) -> float:
-        """u_gravity + u_surface (units gamma R l_curv)."""
-        return self.u_gravity + self.u_surface
 
     @property
     def wrapped(self) -> bool:
