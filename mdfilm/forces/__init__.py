@@ -18,7 +18,8 @@ their sparse Hessians, and the LAMMPS export asks each one for its lines or its 
 """
 from ._kernels import SQRT3
 from .area_liquid import AreaLiquid
-from .base import Decision, LammpsPart, LammpsRefusal, StencilSlot, Term, switch_value
+from .base import (Decision, LammpsPart, LammpsRefusal, ModelSwitch, StencilSlot, Term,
+                   switch_value)
 from .bending import Bending
 from .contact import Contact
 from .gravity_linear import GravityLinear
@@ -82,5 +83,5 @@ for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Cont
 
 __all__ = ["TERMS", "register", "unregister", "gravity_of", "probe_of", "bath_stiffness",
            "physics_switches", "switch_value", "Term", "Decision", "LammpsPart", "StencilSlot",
-           "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
+           "ModelSwitch", "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
            "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]

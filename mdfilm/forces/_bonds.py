@@ -1,10 +1,12 @@
-"""The pair formulas and the scatter kernel shared by the two bond terms.
+"""The pair formulas, the scatter kernel and the term plumbing shared by the two bond terms.
 
 :func:`stretch_bond` (the sheet's harmonic bond, :mod:`mdfilm.forces.stretch`) and
 :func:`liquid_bond` (the liquid's zero-rest-length spring, :mod:`mdfilm.forces.liquid_springs`)
 are each one inline formula, used both by :func:`bond_kernel` and by the fused stencil
 (:mod:`mdfilm.forces.stencil.kernels`). They live here, not in either term's module, so that
-neither term imports the other.
+neither term imports the other. :class:`BondTerm` is the two terms' common
+:meth:`~mdfilm.forces.base.Term.compute` on :func:`bond_kernel`, :func:`bond_lammps` their
+common LAMMPS translation (``bond_style harmonic``, one bond type each).
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from numba import prange
 BOND_HEAD = ("E = K (r - r0)^2, K = k/2", "bond_style      harmonic")
 
 from ._kernels import chunk_bounds, pair_of, scatter_pair
+from .base import LammpsPart, Term, lammps_number, virial_args
 
 
 @nb.njit(inline="always", cache=True)
@@ -58,3 +61,43 @@ def bond_kernel(pos, box, bonds, k, w, r0, zero_rest, fbuf, ebuf, vbuf, want_vir
             e += en
             scatter_pair(fbuf, vbuf, c, i, j, dx, dy, dz, -s * dx, -s * dy, -s * dz, want_virial)
         ebuf[c] = e
+
+
+class BondTerm(Term):
+    """A term whose energy is :func:`bond_kernel` over its ``bonds`` with spring constant
+    ``k``: harmonic bonds, or with :attr:`zero_rest` zero-rest-length springs. A subclass sets
+    ``bonds``, ``k`` and :meth:`kernel_arrays`."""
+
+    #: the kernel's ``zero_rest``: springs ``k_b/2 r^2`` (no rest length, no square root)
+    zero_rest = False
+
+    @staticmethod
+    def bound(k: float) -> float:
+        """omega^2 bound of a lattice of springs ``k``: six per particle, ``omega_max^2 <=
+        6 k / m`` (DESIGN; the exact lattice maximum is 4.5 k/m at the zone corner, so this
+        carries a 1.33 margin)."""
+        return 6.0 * k
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(``w``, ``r0``) for :func:`bond_kernel`: (nb,) relative stiffnesses and rest
+        lengths (``r0`` unused with :attr:`zero_rest`)."""
+        raise NotImplementedError(f"{type(self).__name__}.kernel_arrays")
+
+    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
+        if len(self.bonds) == 0:
+            return 0.0
+        v, want = virial_args(vbuf)
+        w, r0 = self.kernel_arrays()
+        bond_kernel(pos, box, self.bonds, self.k, w, r0, self.zero_rest, fbuf, ebuf, v, want)
+        return float(ebuf.sum())
+
+
+def bond_lammps(bond_type: int, K: float, r0: float, energy: str, label: str) -> LammpsPart:
+    """A bond term in stock LAMMPS: ``bond_style harmonic`` (``E = K (r - r0)^2``) on the data
+    file's bonds of ``bond_type``, coefficient ``K`` when the term acts, 0 when it is switched
+    off; ``energy`` the thermo expression of its energy."""
+    return LammpsPart(
+        f"bond_style harmonic (type {bond_type})", {"K": K, "r0": r0}, energy, section="bond",
+        label=label, head=BOND_HEAD,
+        lines=lambda acting: [f"bond_coeff      {bond_type} "
+                              f"{lammps_number(K if acting else 0.0)} {lammps_number(r0)}"])

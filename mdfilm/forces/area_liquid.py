@@ -47,7 +47,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, box_lengths, chunk_blocks, cross, edge_vectors,
                          gather_edges, hessian_coo, scatter_block, unit_normal)
-from .base import LammpsRefusal, other_model, present_and_enabled
+from .base import LammpsRefusal, ModelSwitch, present_and_enabled
 from ..units import SQRT3
 
 #: Reference (equilateral, a = 1) triangle area
@@ -197,6 +197,7 @@ class AreaLiquid(TriangleTerm):
 
     name = "area_liquid"
     internal = True
+    model_switch = ModelSwitch("liquid.model", "area", ": the springs carry the bath")
     kernel = staticmethod(area_liquid_kernel)
     block_kernel = staticmethod(_area_blocks)
 
@@ -266,11 +267,6 @@ class AreaLiquid(TriangleTerm):
             beta = np.where(beta != 0.0, 0.25 * cot[:, 2], 0.0)
         shape = 4.0 * area0[None, :] * cot[:, [2, 1, 0]].T  # edges 01, 02, 12
         return cls(tris, w, beta, regularization, surface_tension, shape, area0)
-
-    @classmethod
-    def enabled(cls, config):
-        return other_model("liquid.model", config.liquid.model, "area",
-                           "the springs carry the bath")
 
     @classmethod
     def decide(cls, scene):

@@ -57,17 +57,24 @@ def forced(value: str, name: str) -> Decision | None:
     return None
 
 
-def replaced(key: str, model: str, native: str, what: str) -> Decision | None:
-    """The decision a config model switch forces on a term it can replace: off when the
-    config's ``key`` (e.g. ``"film.model"``) is ``model``, not the term's own ``native``
-    (``what`` names what is replaced in the logged reason); None otherwise."""
-    return None if model == native else Decision(False, f"{key} = {model!r} replaces {what}")
+@dataclass(frozen=True)
+class ModelSwitch:
+    """A config model switch that chooses between terms (:attr:`Term.model_switch`): the term
+    runs (as far as the switch is concerned) when the config's ``key`` (``"<table>.model"``,
+    e.g. ``"film.model"``) is ``value``; any other model switches it off, the logged reason
+    ``"<key> = '<model>'"`` followed by ``then`` (what the other model does instead)."""
 
+    key: str
+    value: str
+    then: str
 
-def other_model(key: str, model: str, native: str, carrier: str) -> Decision | None:
-    """Off when the config's ``key`` names a ``model`` other than the term's ``native`` one
-    (the reason: ``carrier``, what runs instead), else None."""
-    return None if model == native else Decision(False, f"{key} = {model!r}: {carrier}")
+    def decision(self, config) -> Decision | None:
+        """Off when ``config`` names another model, else None (the scene decides)."""
+        table, name = self.key.split(".")
+        model = getattr(getattr(config, table), name)
+        if model == self.value:
+            return None
+        return Decision(False, f"{self.key} = {model!r}{self.then}")
 
 
 def switch_value(config, key: str) -> str:
@@ -209,14 +216,18 @@ class Term:
     #: Column label of the term in tables (the benchmark's), at most 7 characters; default the
     #: name
     label: ClassVar[str | None] = None
+    #: The config model switch that chooses this term or another one (:class:`ModelSwitch`),
+    #: read by the default :meth:`enabled`, or None
+    model_switch: ClassVar[ModelSwitch | None] = None
 
     # -- the scene's questions (classmethods: asked before the term exists) ---------------
     @classmethod
     def enabled(cls, config) -> Decision | None:
         """The decision ``config`` (a :class:`~mdfilm.config.Config`) forces by its own
         switches (``[physics] <name> = "on" | "off"``, a model key that replaces the term),
-        or None when the scene decides (:meth:`decide`). The default: no switch."""
-        return None
+        or None when the scene decides (:meth:`decide`). The default: what
+        :attr:`model_switch` decides, if the term has one."""
+        return None if cls.model_switch is None else cls.model_switch.decision(config)
 
     @classmethod
     def omega2_enabled(cls, params) -> float:

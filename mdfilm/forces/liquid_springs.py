@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._bonds import BOND_HEAD, bond_kernel, liquid_bond  # noqa: F401  (the stencil's)
+from ._bonds import BondTerm, bond_lammps, liquid_bond  # noqa: F401  (the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import (LammpsPart, StencilSlot, Term, lammps_number, present_and_enabled, replaced,
-                   virial_args)
+from .base import ModelSwitch, StencilSlot, present_and_enabled
 
 
-class LiquidSprings(Term):
+class LiquidSprings(BondTerm):
     """Zero-rest-length springs of the liquid surface.
 
     Parameters
@@ -40,6 +39,8 @@ class LiquidSprings(Term):
     stencil = StencilSlot("zero_spring", params=("k",), topology="bonds")
     label = "liquid"
     internal = True
+    zero_rest = True
+    model_switch = ModelSwitch("liquid.model", "springs", " replaces the springs")
 
     def __init__(self, bonds: np.ndarray, surface_tension: float = 1.0, weight=None):
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
@@ -50,10 +51,6 @@ class LiquidSprings(Term):
         self.uniform = bool(len(w) == 0 or np.all(self.weight == 1.0))
         #: Gershgorin's largest sum of relative weights at a particle (6 on the lattice)
         self._row = _max_row_sum(self.bonds, self.weight)
-
-    @classmethod
-    def enabled(cls, config):
-        return replaced("liquid.model", config.liquid.model, "springs", "the springs")
 
     @classmethod
     def decide(cls, scene):
@@ -68,10 +65,6 @@ class LiquidSprings(Term):
             return cls(mesh.bonds[liquid], 1.0)
         return cls(mesh.bonds[liquid], 1.0, SQRT3 * mesh.bond_cot[liquid])
 
-    @staticmethod
-    def bound(k: float) -> float:
-        return 6.0 * k  # six springs per particle
-
     @classmethod
     def omega2_of(cls, params):
         return cls.bound(1.0 / SQRT3)
@@ -79,20 +72,11 @@ class LiquidSprings(Term):
     @classmethod
     def lammps(cls, scene):
         # bond type 2: the liquid's bonds
-        K, r0 = 0.5 / SQRT3, 0.0
-        return LammpsPart(
-            "bond_style harmonic (type 2)", {"K": K, "r0": r0}, "(ebond-c_estretch)",
-            section="bond", label="liquid springs (type 2)", head=BOND_HEAD,
-            lines=lambda acting: [f"bond_coeff      2 {lammps_number(K if acting else 0.0)} "
-                                  f"{lammps_number(r0)}"])
+        return bond_lammps(2, 0.5 / SQRT3, 0.0, "(ebond-c_estretch)",
+                           "liquid springs (type 2)")
 
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.bonds) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        bond_kernel(pos, box, self.bonds, self.k, self.weight, self.weight, True, fbuf, ebuf,
-                    v, want)
-        return float(ebuf.sum())
+    def kernel_arrays(self):
+        return self.weight, self.weight  # zero rest length: the kernel reads no r0
 
     def omega2_bound(self):
         # the lattice's "six springs per particle" bound, generalised to the largest sum of

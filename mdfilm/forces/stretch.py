@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._bonds import BOND_HEAD, bond_kernel, stretch_bond  # noqa: F401  (the stencil's)
+from ._bonds import BondTerm, bond_lammps, stretch_bond  # noqa: F401  (the stencil's)
 from ._hessian import bond_hessian_blocks, bond_hessian_sparse
 from ._kernels import SQRT3
-from .base import (Decision, LammpsPart, StencilSlot, Term, lammps_number, present_and_enabled,
-                   replaced, virial_args)
+from .base import Decision, ModelSwitch, StencilSlot, present_and_enabled
 
 #: The bath's spring constant ``gamma/sqrt(3)`` (reduced): the least transverse stiffness of a
 #: sheet bond in the Hessian estimate (the bath's tension stretches the sheet to about that,
@@ -22,7 +21,7 @@ from .base import (Decision, LammpsPart, StencilSlot, Term, lammps_number, prese
 TRANSVERSE_FLOOR = 1.0 / SQRT3
 
 
-class Stretch(Term):
+class Stretch(BondTerm):
     """Sheet bond stretch.
 
     Parameters
@@ -42,6 +41,7 @@ class Stretch(Term):
     #: fused by the lattice stencil's 'spring' pass
     stencil = StencilSlot("spring", params=("k", "rest_length"), topology="bonds")
     internal = True
+    model_switch = ModelSwitch("film.model", "lattice", " replaces the sheet bonds")
 
     def __init__(self, bonds: np.ndarray, youngs_2d: float, rest_length=1.0):
         self.bonds = np.ascontiguousarray(bonds, dtype=np.int64)
@@ -53,10 +53,6 @@ class Stretch(Term):
         self.uniform = bool(len(r0) == 0 or np.all(r0 == r0[0]))
         self.rest_length = float(r0[0]) if len(r0) else 1.0
         self._ones = np.ones(len(self.bonds))
-
-    @classmethod
-    def enabled(cls, config):
-        return replaced("film.model", config.film.model, "lattice", "the sheet bonds")
 
     @classmethod
     def decide(cls, scene):
@@ -77,12 +73,6 @@ class Stretch(Term):
         """``k = (sqrt(3)/2) Y`` of one bond (reduced)."""
         return SQRT3 / 2.0 * youngs_2d
 
-    @staticmethod
-    def bound(k: float) -> float:
-        # six springs per particle: omega_max^2 <= 6 k / m (DESIGN; the exact lattice maximum
-        # is 4.5 k/m at the zone corner, so this carries a 1.33 margin)
-        return 6.0 * k
-
     @classmethod
     def omega2_of(cls, params):
         return cls.bound(cls.spring_constant(params.youngs_2d))
@@ -90,20 +80,11 @@ class Stretch(Term):
     @classmethod
     def lammps(cls, scene):
         # LAMMPS bond harmonic: E = K (r - r0)^2, so K = k/2; bond type 1: the sheet's bonds
-        K, r0 = 0.5 * cls.spring_constant(scene.youngs_2d), 1.0
-        return LammpsPart(
-            "bond_style harmonic (type 1)", {"K": K, "r0": r0}, "c_estretch", section="bond",
-            label="stretch (type 1)", head=BOND_HEAD,
-            lines=lambda acting: [f"bond_coeff      1 {lammps_number(K if acting else 0.0)} "
-                                  f"{lammps_number(r0)}"])
+        return bond_lammps(1, 0.5 * cls.spring_constant(scene.youngs_2d), 1.0, "c_estretch",
+                           "stretch (type 1)")
 
-    def compute(self, pos, box, fbuf, ebuf, vbuf=None):
-        if len(self.bonds) == 0:
-            return 0.0
-        v, want = virial_args(vbuf)
-        bond_kernel(pos, box, self.bonds, self.k, self._ones, self.rest_lengths, False, fbuf,
-                    ebuf, v, want)
-        return float(ebuf.sum())
+    def kernel_arrays(self):
+        return self._ones, self.rest_lengths
 
     def omega2_bound(self):
         return self.bound(self.k) if len(self.bonds) else 0.0

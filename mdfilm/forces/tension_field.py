@@ -31,7 +31,7 @@ from numba import prange
 
 from ._triangles import (BLOCK, TriangleTerm, add_diagonal_blocks, box_lengths, chunk_blocks,
                          edge_vectors, gather_edges, hessian_coo, scatter_block, times_2x2)
-from .base import LammpsRefusal, other_model, present_and_enabled
+from .base import LammpsRefusal, ModelSwitch, present_and_enabled
 
 #: The lattice's own in-plane Poisson ratio (Seung & Nelson), hence lambda = mu = 3Y/8
 NU = 1.0 / 3.0
@@ -261,6 +261,7 @@ class TensionField(TriangleTerm):
 
     name = "tension_field"
     internal = True
+    model_switch = ModelSwitch("film.model", "tension_field", ": the sheet bonds carry the film")
     kernel = staticmethod(tension_field_kernel)
     block_kernel = staticmethod(_tf_blocks)
 
@@ -282,11 +283,6 @@ class TensionField(TriangleTerm):
         term = cls(tris, dinv, area0, youngs_2d)
         term.uniform = bool(getattr(lattice, "uniform", False))
         return term
-
-    @classmethod
-    def enabled(cls, config):
-        return other_model("film.model", config.film.model, "tension_field",
-                           "the sheet bonds carry the film")
 
     @classmethod
     def decide(cls, scene):
