@@ -15,7 +15,7 @@ so ``checkpoint.h5`` is always a complete checkpoint.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -32,13 +32,18 @@ _SCALARS = ("step", "time", "depth", "force", "volume", "edge_radius", "archimed
 
 @dataclass
 class Checkpoint:
+    """A checkpoint as :func:`read_checkpoint` reads it: the simulation ``state``, the
+    ``records`` so far, the run's ``config_toml``, the counts of records and trajectory frames
+    written, the thread count it ran with, and ``meta`` (the writer's attributes and the term
+    names, ``meta["terms"]``)."""
+
     state: dict
     records: list
     config_toml: str
     n_records: int
     n_frames: int
     threads: int
-    meta: dict = field(default_factory=dict)
+    meta: dict
 
     @property
     def finished(self) -> bool:
