@@ -189,6 +189,13 @@ def _views(A, s, start):
 
 
 @nb.njit(inline="always", cache=True)
+def _buffer_views(F):
+    """``F[0..2, 1:]``: the three components of the row buffer ``F[3, W]`` from its first
+    real column (column 0 is the left ghost), indexed by the row's column ``C``."""
+    return F[0, 1:], F[1, 1:], F[2, 1:]
+
+
+@nb.njit(inline="always", cache=True)
 def _views4(A, s, start):
     """``A[0..3, s, start:]``: four components of ring slot ``s`` from column ``start``."""
     return A[0, s, start:], A[1, s, start:], A[2, s, start:], A[3, s, start:]
@@ -239,9 +246,7 @@ def _transpose_row(pos, X, nx, R, sl):
     """Row ``R`` of the (N, 3) positions into slot ``sl`` of the ring ``X[3, slots, W]``, with
     the periodic ghost columns."""
     pr = pos[R * nx:(R + 1) * nx]
-    xr = X[0, sl, 1:]
-    yr = X[1, sl, 1:]
-    zr = X[2, sl, 1:]
+    xr, yr, zr = _views(X, sl, 1)
     for C in range(nx):
         xr[C] = pr[C, 0]
         yr[C] = pr[C, 1]
@@ -582,9 +587,7 @@ def _zero_run(F, P0, P1):
 def _gravity_row(X, F, gwr, kg, R, nx, ic, ind, Lx, Ly, iLx, iLy):
     """:func:`~mdfilm.forces.gravity_linear.gravity_force` with ``k_g w`` over the row (w =
     membership count); returns (energy, number of particles inside the indenter's sphere)."""
-    xr = X[0, R, 1:]
-    yr = X[1, R, 1:]
-    zr = X[2, R, 1:]
+    xr, yr, zr = _views(X, R, 1)
     fz = F[2, 1:]
     cx, cy, cz = ic[IC_CX], ic[IC_CY], ic[IC_CZ]
     R2 = ic[IC_RADIUS] * ic[IC_RADIUS] if ind else -1.0
@@ -608,12 +611,8 @@ def _indenter_row(X, F, R, nx, ic, Lx, Ly, iLx, iLy, acc):
     sphere; energy and reaction into ``acc``."""
     cx, cy, cz, rad, K = ic[IC_CX], ic[IC_CY], ic[IC_CZ], ic[IC_RADIUS], ic[IC_K]
     R2 = rad * rad
-    xr = X[0, R, 1:]
-    yr = X[1, R, 1:]
-    zr = X[2, R, 1:]
-    fxr = F[0, 1:]
-    fyr = F[1, 1:]
-    fzr = F[2, 1:]
+    xr, yr, zr = _views(X, R, 1)
+    fxr, fyr, fzr = _buffer_views(F)
     for C in range(nx):
         dz = zr[C] - cz
         if dz * dz >= R2:
@@ -638,9 +637,7 @@ def _store_row(F, out, fbuf, add_fbuf, nx, R):
     """Row buffer (+ the scatter terms' chunk buffers) -> ``out`` rows (N, 3)."""
     base = R * nx
     orow = out[base:base + nx]
-    fx = F[0, 1:]
-    fy = F[1, 1:]
-    fz = F[2, 1:]
+    fx, fy, fz = _buffer_views(F)
     if add_fbuf:
         for c in range(fbuf.shape[0]):
             fb = fbuf[c, base:base + nx]
@@ -774,12 +771,8 @@ def _site_link(prev, site, s):
     @nb.njit(error_model="numpy")
     def row(X, F, sl, nx, base, sw, sp, se):
         prev(X, F, sl, nx, base, sw, sp, se)
-        xr = X[0, sl, 1:]
-        yr = X[1, sl, 1:]
-        zr = X[2, sl, 1:]
-        fx = F[0, 1:]
-        fy = F[1, 1:]
-        fz = F[2, 1:]
+        xr, yr, zr = _views(X, sl, 1)
+        fx, fy, fz = _buffer_views(F)
         w = sw[s, base:base + nx]
         p = sp[s]
         e = 0.0
