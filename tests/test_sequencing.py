@@ -105,17 +105,24 @@ def test_frozen_masses_relax_the_same_equilibrium():
     assert np.abs(z / f - 1.0).max() < 3e-3, (f, z)
 
 
-def test_sequenced_state_restores_the_coarse_level():
-    """A restart state carries the coarse level: a restored run continues with the same
-    coarse positions and reaches the same next record bit for bit."""
+def test_sequenced_state_restores_the_coarse_level(tmp_path):
+    """A restart state carries the coarse level, through the HDF5 checkpoint: a restored run
+    continues with the same coarse positions and reaches the same next record bit for bit."""
+    from mdfilm.io.checkpoint import read_checkpoint, write_checkpoint
+
     cfg = parse_config(seq_config(solver="sequenced"))
     a = Simulation(Scene.from_config(cfg))
     a.run(stop_after=1)
     st = a.state()
     assert any(k.startswith("coarse_pos") for k in st)
+    path = tmp_path / "checkpoint.h5"
+    write_checkpoint(path, state=st, records=a.records, terms=list(a.system.energies),
+                     config_toml=cfg.to_toml(), n_frames=0, threads=1)
     rec_a = a.run(stop_after=1)[-1]
+    ck = read_checkpoint(path)
     b = Simulation(Scene.from_config(cfg))
-    b.restore(st, a.records[:1])
+    b.restore(ck.state, ck.records)
+    np.testing.assert_array_equal(b.relaxer.coarse.system.pos, st["coarse_pos"])
     rec_b = b.run(stop_after=1)[-1]
     assert rec_a.force == rec_b.force and rec_a.n_iter == rec_b.n_iter
 
