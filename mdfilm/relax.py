@@ -97,8 +97,13 @@ class PreconditionedFIRE(Minimizer):
         self.extra_stop = extra_stop
         self.total_iter = 0
 
-    def _n_builds(self) -> int:
-        return sum(t.nlist.n_builds for t in self.system.terms if hasattr(t, "nlist"))
+    def _n_builds(self) -> tuple:
+        """The terms' stiffness keys (:meth:`~mdfilm.forces.base.Term.stiffness_key`): the
+        masses are rebuilt when one changes. With periodic rebuilds only the neighbour lists'
+        (new contact pairs) count; frozen masses also follow the particles at the probe."""
+        if self.rebuild_every is not None:
+            return tuple(t.nlist.n_builds for t in self.system.terms if hasattr(t, "nlist"))
+        return tuple(t.stiffness_key(self.pos, self.system.box) for t in self.system.terms)
 
     def initialize(self, resume: dict | None) -> None:
         pos, vel, f = self.pos, self.vel, self.f

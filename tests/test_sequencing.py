@@ -156,3 +156,28 @@ def test_without_a_coarse_level_it_is_fire_bit_for_bit():
         recs[solver] = Simulation(Scene.from_config(cfg), log=logs[solver].append).run()
     assert [r.force for r in recs["fire"]] == [r.force for r in recs["sequenced"]]
     assert any("no coarse level fits" in m for m in logs["sequenced"])
+
+
+def test_frozen_masses_follow_the_particles_at_the_probe(monkeypatch):
+    """Frozen masses are rebuilt when a particle enters or leaves the probe (the indenter's
+    stiffness key, an exact count of the particles inside it): a particle that meets the
+    stiff sphere with a mass that does not know it is integrated unstably."""
+    from mdfilm import relax
+    from mdfilm.forces import probe_of
+
+    cfg = parse_config(seq_config(preconditioner="frozen"))
+    sim = Simulation(Scene.from_config(cfg))
+    ind = probe_of(sim.system.terms)
+    pos = sim.system.pos
+    ind.depth = 1.0
+    d = pos - np.array([ind.cx, ind.cy, ind.cz])
+    inside = int((np.einsum("ij,ij->i", d, d) < ind.radius ** 2).sum())
+    assert inside > 0 and ind.stiffness_key(pos, sim.system.box) == inside
+    builds, calls = [], []
+    real, minimize = relax.block_jacobi, relax.PreconditionedFIRE.minimize
+    monkeypatch.setattr(relax, "block_jacobi", lambda *a, **k: builds.append(1) or real(*a, **k))
+    monkeypatch.setattr(relax.PreconditionedFIRE, "minimize",
+                        lambda self, *a, **k: calls.append(1) or minimize(self, *a, **k))
+    sim.run(stop_after=2)
+    # one build per relaxation, and more: rebuilt within them as the contact set changed
+    assert len(builds) > len(calls) > 0, (len(builds), len(calls))

@@ -314,6 +314,12 @@ class Term:
     def restore_state(self, st: dict) -> None:
         """Restore what :meth:`save_state` saved (``st`` holds the whole simulation state)."""
 
+    def stiffness_key(self, pos: np.ndarray, box: np.ndarray) -> int:
+        """A number that changes when the set of particles whose diagonal Hessian blocks this
+        term stiffens changes (a contact's pairs, the particles at the probe): the frozen
+        masses of :mod:`mdfilm.relax` are rebuilt then. 0 for a fixed set."""
+        return 0
+
     def touched(self) -> np.ndarray | None:
         """The particles whose forces this term can change (sorted int64), or None for "any":
         a term that acts on few lets the system clear and add only theirs."""

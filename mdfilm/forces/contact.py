@@ -195,6 +195,10 @@ class Contact(Term):
     def params(self):
         return {"strength": self.strength, "cutoff": self.cutoff, "skin": self.nlist.skin}
 
+    def stiffness_key(self, pos, box):
+        # the pairs change only when the neighbour list is rebuilt
+        return self.nlist.n_builds
+
     # -- the hooks: the neighbour list's state, the fold guards -------------------------
     def save_state(self):
         return {f"nlist_{k}": v for k, v in self.nlist.state().items()}

@@ -47,6 +47,23 @@ def indenter_hessian(H, pos, box, cx, cy, cz, R, K, k_floor, margin, transverse)
                        dy / r, dz / r)
 
 
+@nb.njit(parallel=True, cache=True)
+def count_within(pos, box, cx, cy, cz, Rm):
+    """How many particles of ``pos`` (N, 3) lie within ``Rm`` of the centre (an integer:
+    exact, whatever the thread count)."""
+    Lx, Ly = box[0], box[1]
+    iLx, iLy = 1.0 / Lx, 1.0 / Ly
+    n = 0
+    for i in prange(pos.shape[0]):
+        dz = pos[i, 2] - cz
+        if dz * dz < Rm * Rm:
+            dx = min_image(pos[i, 0] - cx, Lx, iLx)
+            dy = min_image(pos[i, 1] - cy, Ly, iLy)
+            if dx * dx + dy * dy + dz * dz < Rm * Rm:
+                n += 1
+    return n
+
+
 @nb.njit(inline="always", cache=True)
 def indenter_push(r2, radius, K):
     """A particle at squared distance ``r2 < radius^2`` from the centre: (``s``, energy) with
@@ -197,11 +214,22 @@ class Indenter(Term):
     def omega2_bound(self):
         return self.bound(self.stiffness, self.max_force)
 
+    #: particles within this distance (a) outside the sphere get a floor stiffness in the
+    #: diagonal blocks (they may enter it before the masses are rebuilt)
+    BLOCK_MARGIN = 1.0
+
     def hessian_blocks(self, pos, box, H):
         # normal stiffness of a particle carrying the current reaction (at least 1e-3)
         k_floor = 2.0 * np.sqrt(self.stiffness * max(abs(self.force), 1e-3))
         indenter_hessian(H, pos, box, self.cx, self.cy, self.cz, self.radius, self.stiffness,
-                         k_floor, 1.0, 1.0)
+                         k_floor, self.BLOCK_MARGIN, 1.0)
+
+    def stiffness_key(self, pos, box):
+        # the particles inside the sphere, whose blocks carry its penalty's stiffness 2 K p
+        # (those in the margin only a floor: measured, following the margin's set instead
+        # left the tiny test film's last two depths at 1,307 and 4,283 iterations, against
+        # 320 and 2,309)
+        return count_within(pos, box, self.cx, self.cy, self.cz, self.radius)
 
     def hessian_sparse(self, pos, box):
         # exact normal stiffness 2 K p of each particle inside; the transverse -K p^2/r
