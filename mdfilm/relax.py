@@ -63,7 +63,8 @@ class PreconditionedFIRE(Minimizer):
     """FIRE 2.0 with block-Jacobi masses, built at every :meth:`minimize` call and rebuilt
     every ``rebuild_every`` iterations as the geometry changes, or, with ``rebuild_every =
     None``, frozen for the call (built after its first force evaluation, so that they know
-    the probe's contact; rebuilt only when new contact pairs appear).
+    the probe's contact; rebuilt only when a term's stiffness key changes: new contact pairs,
+    a particle entering or leaving the probe).
 
     Parameters
     ----------
