@@ -76,12 +76,13 @@ def _sym_apply(H, v):
     return out
 
 
-def diagonal_blocks(system, pos: np.ndarray) -> np.ndarray:
+def diagonal_blocks(system, pos: np.ndarray, masses: bool = False) -> np.ndarray:
     """The terms' 3x3 diagonal Hessian blocks ``H_ii`` at ``pos`` (N, 3), as an (N, 6) array
-    (:func:`_packed` storage)."""
+    (:func:`_packed` storage); ``masses``: the blocks FIRE's masses are built from
+    (:meth:`~mdfilm.forces.base.Term.mass_blocks`: a slack membrane counted as taut)."""
     H3 = np.zeros((len(pos), 3, 3))
     for t in system.terms:
-        t.hessian_blocks(pos, system.box, H3)
+        (t.mass_blocks if masses else t.hessian_blocks)(pos, system.box, H3)
     H = np.zeros((len(pos), 6))
     _packed(H3, H)
     return H
@@ -95,7 +96,7 @@ def block_jacobi(system, pos=None, regularisation: float | None = None) -> np.nd
     in the flat state) from taking huge steps.
     """
     pos = system.pos if pos is None else pos
-    H = diagonal_blocks(system, pos)
+    H = diagonal_blocks(system, pos, masses=True)
     from .forces import bath_stiffness
 
     k_liquid = bath_stiffness(system.terms)

@@ -288,6 +288,12 @@ class Term:
         to be close); never negative-definite."""
         raise NotImplementedError(f"{type(self).__name__}.hessian_blocks")
 
+    def mass_blocks(self, pos: np.ndarray, box: np.ndarray, H: np.ndarray) -> None:
+        """Add the 3x3 diagonal blocks FIRE's block-Jacobi masses are built from into ``H``
+        (N, 3, 3), ``gamma``: by default :meth:`hessian_blocks`. A term whose stiffness can
+        jump within one step (a slack membrane going taut) gives the stiffer side here."""
+        self.hessian_blocks(pos, box, H)
+
     def hessian_sparse(self, pos: np.ndarray, box: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, cols, vals): COO triplets (int64, int64, float64) of a symmetric positive

@@ -191,11 +191,16 @@ def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
 
 
 @nb.njit(cache=True)
-def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi, H):
+def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, taut, lo, hi, H):
     """(hi - lo, 9, 9): the Hessian blocks ``A0 [B^T C B + (gN S gN^T) (x) I_3]`` of triangles
     ``lo..hi-1`` (gamma; vertex-major dofs) — material and geometric stiffness of the
     constant-strain element, ``B`` (3, 9) = ``d(E00, E11, 2 E01)/dx`` at the current ``F``,
     ``gN`` (3, 2) the reference shape-function gradients. Zero for slack triangles.
+    ``taut`` (for masses): the material part with StVK's ``C`` in every regime (slack and
+    wrinkled triangles as if taut) and the geometric part with the relaxed stress plus an
+    isotropic ``gamma`` (the tension the bath's edge pull puts into a floating film: a flat
+    sheet at its reference shape has none, and gains it, with its out-of-plane stiffness,
+    within the first steps).
     With ``H`` (N, 3, 3) not empty: only the diagonal 3x3 blocks, added into ``H`` (the
     returned array is then empty)."""
     only = H.shape[0] > 0
@@ -214,8 +219,15 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, lo, hi, H):
         ea = 0.5 * (f0[0] * f0[0] + f0[1] * f0[1] + f0[2] * f0[2] - 1.0)
         eb = 0.5 * (f0[0] * f0[3] + f0[1] * f0[4] + f0[2] * f0[5])
         ec = 0.5 * (f0[3] * f0[3] + f0[4] * f0[4] + f0[5] * f0[5] - 1.0)
-        if not _tf_tangent(ea, eb, ec, lam, mu, Y, nu, C, S):
+        if not _tf_tangent(ea, eb, ec, lam, mu, Y, nu, C, S) and not taut:
             continue
+        if taut:
+            C[:] = 0.0
+            C[0, 0] = C[1, 1] = lam + 2.0 * mu
+            C[0, 1] = C[1, 0] = lam
+            C[2, 2] = mu
+            S[0, 0] += 1.0  # gamma = 1 in reduced units
+            S[1, 1] += 1.0
         gN[1, 0], gN[1, 1], gN[2, 0], gN[2, 1] = d00, d01, d10, d11
         gN[0, 0], gN[0, 1] = -d00 - d10, -d01 - d11
         for v in range(3):
@@ -307,7 +319,23 @@ class TensionField(TriangleTerm):
         return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
 
     def _block_args(self):
-        return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU, False)
+
+    def mass_blocks(self, pos, box, H):
+        """The taut sheet's diagonal blocks, added into ``H`` (N, 3, 3): StVK's material
+        stiffness in every triangle, slack or wrinkled ones included, and the geometric
+        stiffness of the relaxed stress plus an isotropic gamma. A slack triangle has no
+        stiffness until it is stretched, and then ~Y/gamma times the bath's; a flat sheet at
+        its reference shape has no out-of-plane stiffness until the bath's pull puts it under
+        tension ~gamma. Masses from the relaxed blocks let such nodes move as if free, and
+        the next steps overshoot: FIRE with frozen masses blew up at the first depth of
+        examples/graded_quickstart.toml (an edge node's force 4 -> 5e5 gamma a in two steps,
+        in-plane) and in the flat start of examples/paper_R44_graded.toml (z growing 5x per
+        step at the film's edge once the sheet went taut)."""
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        box = np.asarray(box, dtype=np.float64)
+        _tf_blocks(pos, box, self.triangles, self._ref, self.lam, self.mu, self.youngs_2d, NU,
+                   True, 0, len(self.triangles), H)
 
     def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, cols, vals): COO triplets (int64, int64, float64) of this term's Hessian
