@@ -68,16 +68,20 @@ class SceneSpec:
         return LC ** (2.0 / 3.0) * self.R ** (1.0 / 3.0)
 
 
+#: the graded cases of both scenes: bath l_c/2, film l_c/4, probe l_c/8, growth 1.2; and every
+#: size halved (growth 1.1)
+GRADED = {"graded1": {"mesh": "graded", "spacing": LC / 2, "film_spacing": LC / 4,
+                      "min_spacing": LC / 8, "grading": 1.2},
+          "graded2": {"mesh": "graded", "spacing": LC / 4, "film_spacing": LC / 8,
+                      "min_spacing": LC / 16, "grading": 1.1}}
+
 SCENES = {
     "R4springs": SceneSpec(
         R_lc=4.0, liquid="springs", probe_lc=0.5, margin_lc=4.0, depths=(0.3, 0.6, 1.0),
         protocol={"relax_ftol": 1e-4, "archimedes_tol": 1e-3, "relax_max_iter": 400000},
         cases={"lattice4": {"mesh": "lattice", "spacing": LC / 4},
                "lattice6": {"mesh": "lattice", "spacing": LC / 6},
-               "graded1": {"mesh": "graded", "spacing": LC / 2, "film_spacing": LC / 4,
-                           "min_spacing": LC / 8, "grading": 1.2},
-               "graded2": {"mesh": "graded", "spacing": LC / 4, "film_spacing": LC / 8,
-                           "min_spacing": LC / 16, "grading": 1.1}},
+               **GRADED},
         out="docs/graded_vs_uniform.json",
         # the quickstart's film, t = 8 um: eps = Y t^2 rho g / (12 (1 - nu^2) gamma^2)
         eps=(GAMMA / 1e-3) * 8.0e-6 ** 2 * RHO * G / (12.0 * (1.0 - 1.0 / 9.0) * GAMMA ** 2)),
@@ -87,10 +91,7 @@ SCENES = {
         protocol={"preconditioner": "frozen", "relax_max_iter": 400000},
         cases={"lattice3": {"mesh": "lattice", "spacing": LC / 3},
                "lattice6": {"mesh": "lattice", "spacing": LC / 6},
-               "graded1": {"mesh": "graded", "spacing": LC / 2, "film_spacing": LC / 4,
-                           "min_spacing": LC / 8, "grading": 1.2},
-               "graded2": {"mesh": "graded", "spacing": LC / 4, "film_spacing": LC / 8,
-                           "min_spacing": LC / 16, "grading": 1.1}},
+               **GRADED},
         out="docs/graded_vs_uniform_R8area.json"),
 }
 GAMMA_OVER_Y = 1e-3
@@ -147,7 +148,8 @@ def report(spec: SceneSpec, path: Path) -> None:
             print(f"{case:<10} (not run)")
             continue
         ratio = np.array(r["force_N"]) / fgeo[:len(r["force_N"])]
-        print(f"{case:<10} {r['n']:>7} {r['wall_s']:>8.0f}  " + "  ".join(
+        wall = "-" if r.get("wall_s") is None else f"{r['wall_s']:.0f}"
+        print(f"{case:<10} {r['n']:>7} {wall:>8}  " + "  ".join(
             f"{v:>17.4f}" for v in ratio))
 
 
