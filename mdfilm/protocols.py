@@ -135,18 +135,26 @@ class FireRelax:
         self.sim = sim
         self.ctx: dict = {}
         system, p = sim.system, sim.cfg.protocol
+        #: unit-mass FIRE that relaxes a move again from its start when FIRE with masses
+        #: blew up there (None without masses)
+        self.fallback = None
         if p.preconditioner in ("block_jacobi", "frozen"):
             every = None if p.preconditioner == "frozen" else 100
             self.fire = PreconditionedFIRE(sim.forces, system, system.pos, ftol=p.relax_ftol,
                                            max_iter=p.relax_max_iter, rebuild_every=every,
                                            extra_stop=self._archimedes_ok,
                                            progress=self._offer)
+            # no mid-depth checkpoints from the fallback: a resume is FIRE with masses
+            self.fallback = self._unit_fire(progress=None)
         else:
-            w = system.omega_max()
-            self.fire = FIRE(sim.forces, system.pos, mass=system.mass, dt=0.5 / w,
-                             dt_max=1.0 / w, dt_min=1e-3 / w, ftol=p.relax_ftol,
-                             max_iter=p.relax_max_iter, extra_stop=self._archimedes_ok,
-                             progress=self._offer)
+            self.fire = self._unit_fire(progress=self._offer)
+
+    def _unit_fire(self, progress) -> FIRE:
+        system, p = self.sim.system, self.sim.cfg.protocol
+        w = system.omega_max()
+        return FIRE(self.sim.forces, system.pos, mass=system.mass, dt=0.5 / w, dt_max=1.0 / w,
+                    dt_min=1e-3 / w, ftol=p.relax_ftol, max_iter=p.relax_max_iter,
+                    extra_stop=self._archimedes_ok, progress=progress)
 
     @property
     def mid_depth(self) -> bool:
@@ -180,8 +188,37 @@ class FireRelax:
         sim.system.pos[:] = prediction
         sim.indenter.depth = depth
         self.ctx = dict(ctx or {})
-        res = self.fire.minimize()
-        return RelaxResult(res.n_iter, res.fmax, res.converged)
+        if self.fallback is None:
+            res = self.fire.minimize()
+            return RelaxResult(res.n_iter, res.fmax, res.converged)
+        return self._with_fallback(depth, prediction)
+
+    def _with_fallback(self, depth: float, prediction: np.ndarray) -> RelaxResult:
+        """FIRE with masses; where it blows up (the motion guard, or a non-finite result),
+        the move again from ``prediction`` with unit masses, logged. Masses built from one
+        state can be too light for a stiffness that appears later in the relaxation (a
+        slack region going taut); unit-mass FIRE's time step is bounded for every state."""
+        from .simulation import StopRun  # (simulation imports this module)
+
+        sim = self.sim
+        calls = sim.system.n_force_calls
+        try:
+            res = self.fire.minimize()
+            if np.isfinite(res.fmax) and np.isfinite(sim.system.pos).all():
+                return RelaxResult(res.n_iter, res.fmax, res.converged)
+            why = "non-finite forces"
+        except StopRun as e:
+            if not e.diverged:
+                raise
+            why = str(e).split(":")[0]
+        spent = sim.system.n_force_calls - calls
+        sim.log(f"fire fallback: FIRE with {sim.cfg.protocol.preconditioner} masses blew up at "
+                f"depth {depth:.6g} a ({why}) after {spent} evaluations; this move again "
+                "with unit masses")
+        sim.system.pos[:] = prediction
+        sim.restart_motion_guard()
+        res = self.fallback.minimize()
+        return RelaxResult(spent + res.n_iter, res.fmax, res.converged)
 
     def resume(self, mid: dict) -> RelaxResult:
         """Finish the relaxation a mid-depth checkpoint ``mid`` interrupted (the simulation

@@ -49,6 +49,9 @@ class StopRun(Exception):
     message: str
     state: dict = field(default_factory=dict)        # last good state (Simulation.state())
     diagnostic: object = None                         # positions (N, 3) when it stopped
+    #: the motion guard's "the relaxation or integration blew up" (a relaxation strategy may
+    #: retry the move another way); "" for every other stop
+    diverged: bool = False
 
     def __str__(self) -> str:
         return self.message
@@ -76,7 +79,8 @@ class _Guards:
         if not (np.isfinite(energy) and np.isfinite(force).all()):
             raise self._stop("non-finite force or energy: the integration blew up; lower "
                              "the time step ([integrator] dt_safety), the probe speed "
-                             "([protocol] speed) or refine the lattice ([domain] spacing)")
+                             "([protocol] speed) or refine the lattice ([domain] spacing)",
+                             diverged=True)
         ref = self._guard_ref
         if ref is not None and ref.shape == pos.shape:
             d = float(np.abs(pos - ref).max())
@@ -84,13 +88,18 @@ class _Guards:
                 raise self._stop(f"a particle moved {d:.3g} a in {GUARD_EVERY} steps "
                                  f"(limit {MAX_STEP} a per step): the dynamics is unstable; "
                                  "lower the time step ([integrator] dt_safety) or the probe "
-                                 "speed ([protocol] speed)")
+                                 "speed ([protocol] speed)", diverged=True)
         self._guard_ref = pos.copy()
 
-    def _stop(self, message: str) -> "StopRun":
+    def _stop(self, message: str, diverged: bool = False) -> "StopRun":
         """A StopRun carrying the last good state and the current (bad) positions."""
         return StopRun(message, state=self.last_good or self.state(),
-                       diagnostic=self.system.pos.copy())
+                       diagnostic=self.system.pos.copy(), diverged=diverged)
+
+    def restart_motion_guard(self) -> None:
+        """Forget the motion guard's reference positions (a relaxation restarted from
+        another state must not count the jump as motion)."""
+        self._guard_ref = None
 
     #: Archimedes residual above which a dynamic run is flagged as not quasi-static
     QUASISTATIC_TOL = 1e-2

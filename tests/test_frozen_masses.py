@@ -103,3 +103,25 @@ def test_frozen_masses_relax_a_graded_film_to_the_tight_equilibrium(liquid, n_de
     assert np.all(np.isfinite(runs["frozen"]))
     rel = np.abs(runs["frozen"] / runs["none"] - 1.0)
     assert rel.max() <= 5e-4, rel
+
+
+def test_a_move_where_frozen_masses_blow_up_is_relaxed_again_with_unit_masses(monkeypatch):
+    """Masses that do not know a stiffness appearing later in the relaxation (here: the
+    tension field's relaxed blocks, which blew up at the first depths above) make FIRE
+    diverge; the move is then relaxed again from its start with unit masses, logged, and the
+    run goes on to the tight equilibrium (unit-mass FIRE at 1e-7, as above) within the same
+    5e-4 (measured 2.0e-5: here the flat start fell back and the depths did not)."""
+    from mdfilm.forces.base import Term
+
+    d = graded_config(protocol={"relax_ftol": 1e-7})
+    ref = np.array([r.force for r in Simulation(Scene.from_config(parse_config(d))).run()])
+    monkeypatch.setattr(TensionField, "mass_blocks", Term.mass_blocks)
+    d["protocol"].update({"preconditioner": "frozen", "relax_ftol": 1e-5})
+    lines = []
+    sim = Simulation(Scene.from_config(parse_config(d)), log=lines.append)
+    recs = sim.run()
+    fallbacks = [m for m in lines if m.startswith("fire fallback")]
+    assert fallbacks, "the relaxed blocks as masses were expected to blow up"
+    F = np.array([r.force for r in recs])
+    assert np.all(np.isfinite(F)) and all(r.converged for r in recs)
+    assert np.abs(F / ref - 1.0).max() <= 5e-4, (F / ref - 1.0, fallbacks)
