@@ -87,9 +87,9 @@ def test_frozen_masses_relax_a_graded_film_to_the_tight_equilibrium(liquid, n_de
     stops less converged); the tolerance 5e-4 is ten times the frozen run's error. The area
     film's fourth depth (0.6 l_curv) is left out: there the two reach different equilibria
     at 1e-7 (forces 15.8357 and 15.7627, total energies 378.19941 and 378.19604 gamma a^2,
-    the frozen one higher), a multistability, not a tolerance. Without the taut masses the
-    frozen run blew up (non-finite forces at the first depth of
-    examples/graded_quickstart.toml)."""
+    the frozen one higher), a multistability, not a tolerance. Without the taut masses FIRE
+    with frozen masses blows up here (it then falls back to unit masses, which this test
+    refuses)."""
     runs = {}
     for prec, tol in (("none", 1e-7), ("frozen", 1e-5)):
         d = graded_config(liquid={"model": liquid},
@@ -97,8 +97,11 @@ def test_frozen_masses_relax_a_graded_film_to_the_tight_equilibrium(liquid, n_de
         # the same geometric depths as graded_config's four, the last n_depths - 4 left out
         d["indenter"]["depth"] = d["protocol"]["min_depth"] * 5.0 ** ((n_depths - 1) / 3.0)
         d["protocol"]["n_depths"] = n_depths
-        recs = Simulation(Scene.from_config(parse_config(d))).run()
+        lines = []
+        recs = Simulation(Scene.from_config(parse_config(d)), log=lines.append).run()
         assert all(r.converged for r in recs)
+        # the taut masses relax this film without the unit-mass fallback
+        assert not [m for m in lines if m.startswith("fire fallback")], lines
         runs[prec] = np.array([r.force for r in recs])
     assert np.all(np.isfinite(runs["frozen"]))
     rel = np.abs(runs["frozen"] / runs["none"] - 1.0)
