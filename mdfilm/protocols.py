@@ -160,8 +160,9 @@ class FireRelax:
     def mid_depth(self) -> bool:
         """Whether the minimiser offers and resumes mid-depth checkpoints: FIRE and the
         preconditioned FIRE do (every :class:`~mdfilm.integrate.Minimizer`); a minimiser put
-        in their place (the Newton strategy's :class:`~mdfilm.newton.NewtonRelax`) does not, and then none is offered, not even
-        from its FIRE fallback (its iteration count would not resume)."""
+        in their place (the Newton strategy's :class:`~mdfilm.newton.NewtonRelax`) does not,
+        and then none is offered, not even from its FIRE fallback (its iteration count would
+        not resume)."""
         return isinstance(self.fire, Minimizer)
 
     def _offer(self, snapshot) -> None:

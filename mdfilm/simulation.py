@@ -50,7 +50,7 @@ class StopRun(Exception):
     state: dict = field(default_factory=dict)        # last good state (Simulation.state())
     diagnostic: object = None                         # positions (N, 3) when it stopped
     #: the motion guard's "the relaxation or integration blew up" (a relaxation strategy may
-    #: retry the move another way); "" for every other stop
+    #: retry the move another way); False for every other stop
     diverged: bool = False
 
     def __str__(self) -> str:

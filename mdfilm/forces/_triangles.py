@@ -225,12 +225,13 @@ class TriangleTerm(Term):
                     want)
         return float(ebuf.sum())
 
-    def _blocks(self, pos, box, H=NO_DIAGONAL):
+    def _blocks(self, pos, box, H=NO_DIAGONAL, args=None):
         """``blocks(lo, hi)`` for :func:`hessian_coo` at ``pos`` (N, 3), ``box`` (2,); with
-        ``H`` (N, 3, 3) the block kernel adds only the diagonal blocks into it instead."""
+        ``H`` (N, 3, 3) the block kernel adds only the diagonal blocks into it instead.
+        ``args``: the kernel's arguments when not :meth:`_block_args`'s."""
         pos = np.ascontiguousarray(pos, dtype=np.float64)
         box = np.asarray(box, dtype=np.float64)
-        args = self._block_args()
+        args = self._block_args() if args is None else args
         return lambda lo, hi: self.block_kernel(pos, box, self.triangles, *args, lo, hi, H)
 
     def hessian_blocks(self, pos, box, H):

@@ -149,6 +149,14 @@ def reference_stiffness(youngs_2d: float, dinv=None, area0=None) -> np.ndarray:
     return A0 * Bm.T @ C @ Bm
 
 
+@nb.njit(inline="always", cache=True)
+def _stvk_tangent(C, lam, mu):
+    """``C`` (3, 3), zero on entry: StVK's tangent in Voigt form (``E00, E11, 2 E01``)."""
+    C[0, 0] = C[1, 1] = lam + 2.0 * mu
+    C[0, 1] = C[1, 0] = lam
+    C[2, 2] = mu
+
+
 @nb.njit(cache=True)
 def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
     """Fill ``C`` (3, 3), the tangent ``d^2 W / dE^2`` in Voigt form (``E00, E11, 2 E01``),
@@ -171,9 +179,7 @@ def _tf_tangent(a, b, c, lam, mu, Y, nu, C, S):
         return False
     if e2 >= -nu * e1:
         tr = a + c
-        C[0, 0] = C[1, 1] = lam + 2.0 * mu
-        C[0, 1] = C[1, 0] = lam
-        C[2, 2] = mu
+        _stvk_tangent(C, lam, mu)
         S[0, 0] = lam * tr + 2.0 * mu * a
         S[0, 1] = S[1, 0] = 2.0 * mu * b
         S[1, 1] = lam * tr + 2.0 * mu * c
@@ -223,9 +229,7 @@ def _tf_blocks(pos, box, tris, ref, lam, mu, Y, nu, taut, lo, hi, H):
             continue
         if taut:
             C[:] = 0.0
-            C[0, 0] = C[1, 1] = lam + 2.0 * mu
-            C[0, 1] = C[1, 0] = lam
-            C[2, 2] = mu
+            _stvk_tangent(C, lam, mu)
             S[0, 0] += 1.0  # gamma = 1 in reduced units
             S[1, 1] += 1.0
         gN[1, 0], gN[1, 1], gN[2, 0], gN[2, 1] = d00, d01, d10, d11
@@ -318,8 +322,8 @@ class TensionField(TriangleTerm):
     def _kernel_args(self):
         return (self._ref, self.lam, self.mu, self.youngs_2d, NU)
 
-    def _block_args(self):
-        return (self._ref, self.lam, self.mu, self.youngs_2d, NU, False)
+    def _block_args(self, taut: bool = False):
+        return (self._ref, self.lam, self.mu, self.youngs_2d, NU, taut)
 
     def mass_blocks(self, pos, box, H):
         """The taut sheet's diagonal blocks, added into ``H`` (N, 3, 3): StVK's material
@@ -332,10 +336,7 @@ class TensionField(TriangleTerm):
         examples/graded_quickstart.toml (an edge node's force 4 -> 5e5 gamma a in two steps,
         in-plane) and in the flat start of examples/paper_R44_graded.toml (z growing 5x per
         step at the film's edge once the sheet went taut)."""
-        pos = np.ascontiguousarray(pos, dtype=np.float64)
-        box = np.asarray(box, dtype=np.float64)
-        _tf_blocks(pos, box, self.triangles, self._ref, self.lam, self.mu, self.youngs_2d, NU,
-                   True, 0, len(self.triangles), H)
+        self._blocks(pos, box, H, self._block_args(taut=True))(0, len(self.triangles))
 
     def hessian_sparse(self, pos, box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rows, cols, vals): COO triplets (int64, int64, float64) of this term's Hessian
