@@ -264,6 +264,9 @@ class Protocol:
     relax_ftol: float = 1e-5  #: FIRE tolerance on the largest force [gamma a]
     relax_max_iter: int = 200_000  #: FIRE iteration cap per depth
     archimedes_tol: float = 1e-4  #: FIRE also requires |F - rho g V|/F below this
+    #: longest single probe move of the quasi-static protocol [probe radii]; a longer depth
+    #: step is split into unrecorded intermediate relaxations (mdfilm.protocols.MAX_MOVE)
+    max_move: float = 0.5
     #: quasi-static FIRE masses: "none" | "block_jacobi" (3x3 blocks of the stiffness, rebuilt
     #: every 100 iterations) | "frozen" (the same, built once per relaxation and kept)
     preconditioner: str = "none"
@@ -594,6 +597,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "relax_ftol": _number("force tolerance in reduced units gamma a", lo=0),
         "relax_max_iter": _integer("iterations", lo=1, hi=MAX_COUNT),
         "archimedes_tol": _number("relative residual", lo=0),
+        "max_move": _number("length in probe radii", lo=0),
         "preconditioner": _choice("block_jacobi", "frozen", "none"),
         "solver": _choice("fire", "newton", "sequenced"),
         "levels": _integer("coarse levels", lo=0, hi=8, auto=True),
@@ -687,13 +691,16 @@ class Config:
         """:meth:`to_dict` less the keys that cannot change this config's run: on the uniform
         lattice, the graded mesh's own ``[domain]`` keys (so a lattice scene's identity, e.g.
         a sweep's config hash, is what it was before the mesh layer); ``protocol.levels``
-        unless ``solver = "sequenced"`` reads it."""
+        unless ``solver = "sequenced"`` reads it; ``protocol.max_move`` at its default (so
+        a config that does not write it keeps the identity it had before the key existed)."""
         d = self.to_dict()
         if self.domain.mesh == "lattice":
             for k in GRADED_ONLY_KEYS:
                 d["domain"].pop(k, None)
         if self.protocol.solver != "sequenced":
             d["protocol"].pop("levels", None)
+        if self.protocol.max_move == Protocol.max_move:
+            d["protocol"].pop("max_move", None)
         return d
 
     def to_toml(self) -> str:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import Protocol
 from .integrate import FIRE, Langevin, Minimizer
 from .relax import PreconditionedFIRE
 
@@ -39,8 +40,8 @@ MAX_PENETRATION = 0.2
 #: radius: a longer depth step is split (unrecorded intermediate relaxations). A sphere moved
 #: by more than its radius can land with film particles in its upper half, which the penalty
 #: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
-#: sphere, a late log-spaced step).
-MAX_MOVE = 0.5
+#: sphere, a late log-spaced step). The default of ``[protocol] max_move``.
+MAX_MOVE = Protocol.max_move
 #: Dynamic runs: the velocity and energy guards run every GUARD_EVERY steps
 GUARD_EVERY = 50
 
@@ -259,13 +260,13 @@ class QuasiStatic(ProbeProtocol):
 
         The predictor extrapolates the last two equilibria linearly in depth (the particles
         under the probe move down with it, so the probe never jumps into the film). A move is
-        at most :data:`MAX_MOVE` probe radii; a longer one is split into unrecorded
+        at most ``[protocol] max_move`` probe radii (default :data:`MAX_MOVE`); a longer one is split into unrecorded
         intermediate relaxations. Every move, intermediate ones included, is halved until its
         predicted state has no particle deeper than :data:`MAX_PENETRATION` inside the sphere
         (the first move from the flat film has no predictor)."""
         ind = self.sim.indenter
         n_iter = 0
-        max_move = MAX_MOVE * ind.radius
+        max_move = self.sim.cfg.protocol.max_move * ind.radius
         mid = self.sim.take_mid("qs")
         if mid is not None:  # a mid-depth checkpoint: finish its relaxation, then go on
             n_iter = int(mid["mid_n_iter"]) + self._account(self.solver.resume(mid))

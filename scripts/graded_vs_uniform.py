@@ -16,7 +16,11 @@ Two scenes (``--scene``):
   growth 1.2) and the same halved (growth 1.1). Results in
   docs/graded_vs_uniform_R8area.json.
 
-Each run's forces, node count, FIRE evaluations and wall time go to the scene's JSON file
+``--solver newton`` relaxes with the truncated-Newton solver instead (``solver = "newton"``,
+AMG-preconditioned, ``max_move`` probe radii per probe move, default 2; unit-mass FIRE as its
+fallback); its records go to the scene's file with ``_newton`` before the suffix.
+
+Each run's forces, node count, force evaluations and wall time go to the scene's JSON file
 (``--out`` to change it); ``--report`` prints the table from it. Runs one case per call
 with ``--case NAME`` (so two can run side by side), or all in turn.
 
@@ -97,24 +101,30 @@ SCENES = {
 GAMMA_OVER_Y = 1e-3
 
 
-def config(spec: SceneSpec, case: str) -> dict:
-    """The case's SI config: the scene by its groups, the case's ``[domain]`` keys."""
+#: ``--solver newton``: the protocol keys that replace the scene's solver settings
+NEWTON = {"solver": "newton", "preconditioner": "none", "relax_max_iter": 400000}
+
+
+def config(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
+    """The case's SI config: the scene by its groups, the case's ``[domain]`` keys;
+    ``protocol`` replaces the scene's solver settings."""
     dom = dict(spec.cases[case])
     gr = Groups(spec.R_lc, LC / dom["spacing"], GAMMA_OVER_Y, spec.eps, spec.margin_lc,
                 gamma=GAMMA, rho=RHO, g=G)
     return gr.config(indenter_radius=spec.probe_lc * LC, depth=spec.depths[-1] * spec.lcurv,
                      min_depth=spec.depths[0] * spec.lcurv, n_depths=len(spec.depths),
                      film={"model": "tension_field"}, liquid={"model": spec.liquid},
-                     domain=dom, protocol={"mode": "quasistatic", **spec.protocol},
+                     domain=dom, protocol={"mode": "quasistatic",
+                                           **(spec.protocol if protocol is None else protocol)},
                      run={"threads": 1})
 
 
-def run_case(spec: SceneSpec, case: str) -> dict:
+def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
     from mdfilm.config import parse_config
     from mdfilm.scene import Scene
     from mdfilm.simulation import Simulation
 
-    cfg = parse_config(config(spec, case))
+    cfg = parse_config(config(spec, case, protocol))
     scene = Scene.from_config(cfg)
     sim = Simulation(scene)
     t0 = time.perf_counter()
@@ -129,7 +139,8 @@ def run_case(spec: SceneSpec, case: str) -> dict:
             "force_N": [float(r.force * u.force) for r in recs],
             "n_iter": [int(r.n_iter) for r in recs],
             "converged": [bool(r.converged) for r in recs],
-            "archimedes": [float(r.archimedes) for r in recs], "wall_s": wall}
+            "archimedes": [float(r.archimedes) for r in recs], "wall_s": wall,
+            "solver": cfg.protocol.solver, "max_move": cfg.protocol.max_move}
 
 
 def report(spec: SceneSpec, path: Path) -> None:
@@ -159,16 +170,25 @@ def main() -> None:
     ap.add_argument("--case", action="append")
     ap.add_argument("--out", type=Path, default=None, help="default: the scene's file")
     ap.add_argument("--report", action="store_true")
+    ap.add_argument("--solver", choices=["scene", "newton"], default="scene",
+                    help="the scene's own solver settings, or the Newton solver")
+    ap.add_argument("--max-move", type=float, default=2.0,
+                    help="--solver newton: [protocol] max_move (probe radii)")
     a = ap.parse_args()
     spec = SCENES[a.scene]
-    a.out = a.out or Path(spec.out)
+    protocol = None
+    default_out = Path(spec.out)
+    if a.solver == "newton":
+        protocol = {**NEWTON, "max_move": a.max_move}
+        default_out = default_out.with_name(default_out.stem + "_newton.json")
+    a.out = a.out or default_out
     if a.report:
         report(spec, a.out)
         return
     for case in a.case or list(spec.cases):
         if case not in spec.cases:
             raise SystemExit(f"--case {case!r}: scene {a.scene} has {', '.join(spec.cases)}")
-        r = run_case(spec, case)
+        r = run_case(spec, case, protocol)
         data = json.loads(a.out.read_text()) if a.out.exists() else {}
         data[case] = r
         tmp = a.out.with_suffix(".json.partial")
