@@ -75,12 +75,17 @@ class RelaxResult:
 
 def penetration(indenter, pos: np.ndarray) -> float:
     """How deep the deepest particle of ``pos`` (N, 3) sits inside the probe (a) at its
-    current depth; infinite when a particle inside it is above its centre: the sphere has
-    passed it, and the penalty would push it up and out through the top."""
+    current depth; infinite when a particle inside it is above its centre (the sphere has
+    passed it, and the penalty would push it up and out through the top), or when a
+    particle right above the sphere (within its radius of the axis, above its centre) is
+    outside it: the sphere has gone through the film in one move. The second was seen with
+    a 0.22 a probe on a graded mesh moved 0.77 a while the predictor moved the film 0.23 a:
+    no particle was inside, and the move passed the check."""
     d = pos - np.array([indenter.cx, indenter.cy, indenter.cz])
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     inside = r < indenter.radius
-    if (inside & (d[:, 2] > 0.0)).any():
+    above = (d[:, 2] > 0.0) & (np.hypot(d[:, 0], d[:, 1]) < indenter.radius)
+    if ((inside | above) & (d[:, 2] > 0.0)).any():
         return float("inf")
     return float(max(0.0, indenter.radius - r.min()))
 

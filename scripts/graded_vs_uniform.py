@@ -34,6 +34,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -126,7 +127,10 @@ def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
 
     cfg = parse_config(config(spec, case, protocol))
     scene = Scene.from_config(cfg)
-    sim = Simulation(scene)
+    # progress on stderr: the records and the Newton moves, with the time of day
+    sim = Simulation(scene, log=lambda m: print(time.strftime("%H:%M:%S"), case, m,
+                                                file=sys.stderr, flush=True)
+                     if m.startswith(("record", "newton at", "fire fallback")) else None)
     t0 = time.perf_counter()
     recs = sim.run()
     wall = time.perf_counter() - t0

@@ -3,6 +3,7 @@ probe radii (default 0.5, :data:`mdfilm.protocols.MAX_MOVE`). A longer depth ste
 into unrecorded intermediate relaxations, each at most ``max_move`` probe radii."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from mdfilm.config import ConfigError, parse_config
@@ -59,3 +60,22 @@ def test_no_move_is_longer_than_max_move_radii_and_a_longer_limit_takes_fewer(mo
     assert len(short) > len(long_)
     assert max(abs(m) for m in long_) > 0.5 * r
     assert [x.depth for x in rec_s] == [x.depth for x in rec_l]
+
+
+def test_a_sphere_that_went_through_the_film_is_refused():
+    # a flat patch of film at z = 0 and a sphere of radius 0.2 whose bottom is 0.5 below it:
+    # no particle is inside the sphere, but those right above it show it went through
+    from mdfilm.protocols import penetration
+    from mdfilm.forces.indenter import Indenter
+
+    xy = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1)
+    pos = np.column_stack([xy.reshape(-1, 2), np.zeros(41 * 41)])
+    ind = Indenter(0.2, 1e3, depth=0.5)
+    assert (np.linalg.norm(pos - [ind.cx, ind.cy, ind.cz], axis=1) >= ind.radius).all()
+    assert penetration(ind, pos) == np.inf
+    ind.depth = 0.05  # the film 0.05 inside the sphere's bottom: a finite penetration
+    assert 0.04 < penetration(ind, pos) <= 0.05
+    ind.depth = 0.15  # centre 0.05 above the film: the deepest particle 0.15 inside
+    assert penetration(ind, pos) == pytest.approx(0.15)
+    ind.depth = 0.25  # centre below the film: particles inside, above the centre (the old rule)
+    assert penetration(ind, pos) == np.inf

@@ -181,9 +181,12 @@ def _numerics(r) -> None:
         L.line(f"  dynamics: speed {scene.speed():.4g} a/tau{ramp}, damping "
                f"{scene.damping():.4g}/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
     else:
-        L.line(f"  relaxation: FIRE to max force < {p.relax_ftol:g} gamma a "
+        how = {"fire": "FIRE", "newton": "Newton (trust region, FIRE as fallback)",
+               "sequenced": "FIRE after coarse lattices"}.get(p.solver, p.solver)
+        masses = "" if p.preconditioner == "none" else f", {p.preconditioner} masses"
+        L.line(f"  relaxation: {how}{masses} to max force < {p.relax_ftol:g} gamma a "
                f"(= {p.relax_ftol * units.force:.3g} N), at most {p.relax_max_iter} "
-               "iterations per depth")
+               f"evaluations per depth; probe moves of at most {p.max_move:g} probe radii")
     L.line(f"  indenter: radius {fmt_m(cfg.indenter.radius)}, stiffness "
            f"{scene.indenter_stiffness:.4g} gamma/a")
     L.line("terms (ON/off and why):")
