@@ -132,9 +132,15 @@ def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
                                                 file=sys.stderr, flush=True)
                      if m.startswith(("record", "newton at", "fire fallback")) else None)
     t0 = time.perf_counter()
-    recs = sim.run()
-    wall = time.perf_counter() - t0
+
+    def on_record(sim, r):  # each record's force on stderr: a stopped run keeps its depths
+        print(time.strftime("%H:%M:%S"), case, f"record: depth {r.depth * u.length:.5g} m, "
+              f"force {r.force * u.force:.6g} N, n_iter {r.n_iter}, converged {r.converged}",
+              file=sys.stderr, flush=True)
+
     u = scene.units
+    recs = sim.run(on_record=on_record)
+    wall = time.perf_counter() - t0
     return {"case": case, "n": int(scene.mesh.n), "mesh": scene.mesh.kind,
             "depth_lcurv": [float(r.depth * u.length / spec.lcurv) for r in recs],
             # total energy (gamma a^2, this mesh's a): which of two states is lower
