@@ -692,14 +692,15 @@ class Config:
         lattice, the graded mesh's own ``[domain]`` keys (so a lattice scene's identity, e.g.
         a sweep's config hash, is what it was before the mesh layer); ``protocol.levels``
         unless ``solver = "sequenced"`` reads it; ``protocol.max_move`` at its default (so
-        a config that does not write it keeps the identity it had before the key existed)."""
+        a config that does not write it keeps the identity it had before the key existed) or
+        in dynamic mode (which does not read it)."""
         d = self.to_dict()
         if self.domain.mesh == "lattice":
             for k in GRADED_ONLY_KEYS:
                 d["domain"].pop(k, None)
         if self.protocol.solver != "sequenced":
             d["protocol"].pop("levels", None)
-        if self.protocol.max_move == Protocol.max_move:
+        if self.protocol.max_move == Protocol.max_move or self.protocol.mode == "dynamic":
             d["protocol"].pop("max_move", None)
         return d
 

@@ -42,6 +42,9 @@ MAX_PENETRATION = 0.2
 #: then pushes up and out: the film passes over the probe (seen at 12.2 -> 15.9 a on a 2a
 #: sphere, a late log-spaced step). The default of ``[protocol] max_move``.
 MAX_MOVE = Protocol.max_move
+#: :func:`penetration`: the column above the sphere that a film must not be in is this
+#: fraction narrower than the sphere
+THROUGH_MARGIN = 0.1
 #: Dynamic runs: the velocity and energy guards run every GUARD_EVERY steps
 GUARD_EVERY = 50
 
@@ -77,14 +80,18 @@ def penetration(indenter, pos: np.ndarray) -> float:
     """How deep the deepest particle of ``pos`` (N, 3) sits inside the probe (a) at its
     current depth; infinite when a particle inside it is above its centre (the sphere has
     passed it, and the penalty would push it up and out through the top), or when a
-    particle right above the sphere (within its radius of the axis, above its centre) is
-    outside it: the sphere has gone through the film in one move. The second was seen with
+    particle right above the sphere (closer to its axis than 0.9 of its radius, above its
+    centre) is outside it: the sphere has gone through the film in one move. The second was seen with
     a 0.22 a probe on a graded mesh moved 0.77 a while the predictor moved the film 0.23 a:
-    no particle was inside, and the move passed the check."""
+    no particle was inside, and the move passed the check. (No minimum image: the probe
+    sits at the box's centre.)"""
     d = pos - np.array([indenter.cx, indenter.cy, indenter.cz])
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     inside = r < indenter.radius
-    above = (d[:, 2] > 0.0) & (np.hypot(d[:, 0], d[:, 1]) < indenter.radius)
+    # the column right above the sphere, 10 % narrower than it: a film that wraps the sphere
+    # to its equator and rises beside it is not refused
+    above = ((np.hypot(d[:, 0], d[:, 1]) < (1.0 - THROUGH_MARGIN) * indenter.radius)
+             & ~inside)
     if ((inside | above) & (d[:, 2] > 0.0)).any():
         return float("inf")
     return float(max(0.0, indenter.radius - r.min()))
@@ -265,10 +272,12 @@ class QuasiStatic(ProbeProtocol):
 
         The predictor extrapolates the last two equilibria linearly in depth (the particles
         under the probe move down with it, so the probe never jumps into the film). A move is
-        at most ``[protocol] max_move`` probe radii (default :data:`MAX_MOVE`); a longer one is split into unrecorded
-        intermediate relaxations. Every move, intermediate ones included, is halved until its
-        predicted state has no particle deeper than :data:`MAX_PENETRATION` inside the sphere
-        (the first move from the flat film has no predictor)."""
+        at most ``[protocol] max_move`` probe radii (default :data:`MAX_MOVE`); a longer one
+        is split into unrecorded intermediate relaxations. Every move, intermediate ones
+        included, is halved until its predicted state has no particle deeper than
+        :data:`MAX_PENETRATION` inside the sphere and none in the column right above it (the
+        sphere went through the film: :func:`penetration`; the first move from the flat
+        film has no predictor)."""
         ind = self.sim.indenter
         n_iter = 0
         max_move = self.sim.cfg.protocol.max_move * ind.radius

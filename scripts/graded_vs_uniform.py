@@ -127,10 +127,10 @@ def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
 
     cfg = parse_config(config(spec, case, protocol))
     scene = Scene.from_config(cfg)
-    # progress on stderr: the records and the Newton moves, with the time of day
+    # progress on stderr: the Newton moves and fallbacks, with the time of day
     sim = Simulation(scene, log=lambda m: print(time.strftime("%H:%M:%S"), case, m,
                                                 file=sys.stderr, flush=True)
-                     if m.startswith(("record", "newton at", "fire fallback")) else None)
+                     if m.startswith(("newton at", "fire fallback")) else None)
     t0 = time.perf_counter()
 
     def on_record(sim, r):  # each record's force on stderr: a stopped run keeps its depths
@@ -185,11 +185,14 @@ def main() -> None:
     ap.add_argument("--max-move", type=float, default=2.0,
                     help="--solver newton: [protocol] max_move (probe radii)")
     a = ap.parse_args()
+    if a.max_move != 2.0 and a.solver != "newton":
+        raise SystemExit("--max-move: only with --solver newton")
     spec = SCENES[a.scene]
     protocol = None
     default_out = Path(spec.out)
     if a.solver == "newton":
-        protocol = {**NEWTON, "max_move": a.max_move}
+        # the scene's tolerances stay; its solver settings are replaced
+        protocol = {**spec.protocol, **NEWTON, "max_move": a.max_move}
         default_out = default_out.with_name(default_out.stem + "_newton.json")
     a.out = a.out or default_out
     if a.report:

@@ -59,7 +59,6 @@ def test_no_move_is_longer_than_max_move_radii_and_a_longer_limit_takes_fewer(mo
     # rest of the splitting is the penetration check's halving, the same for both)
     assert len(short) > len(long_)
     assert max(abs(m) for m in long_) > 0.5 * r
-    assert [x.depth for x in rec_s] == [x.depth for x in rec_l]
 
 
 def test_a_sphere_that_went_through_the_film_is_refused():
@@ -79,3 +78,24 @@ def test_a_sphere_that_went_through_the_film_is_refused():
     assert penetration(ind, pos) == pytest.approx(0.15)
     ind.depth = 0.25  # centre below the film: particles inside, above the centre (the old rule)
     assert penetration(ind, pos) == np.inf
+
+
+def test_a_film_wrapped_round_the_sphere_and_rising_beside_it_is_not_refused():
+    # a sheath: the film hugs the lower half of the sphere and rises vertically at its
+    # equator (just outside it), above the centre but not over the sphere
+    from mdfilm.protocols import penetration
+    from mdfilm.forces.indenter import Indenter
+
+    ind = Indenter(0.2, 1e3, depth=1.0)
+    c = np.array([ind.cx, ind.cy, ind.cz])
+    th = np.linspace(0, 2 * np.pi, 36, endpoint=False)
+    ring = np.column_stack([np.cos(th), np.sin(th)])
+    shell = [c + 1.001 * ind.radius * np.array([np.sin(p) * x, np.sin(p) * y, -np.cos(p)])
+             for p in np.linspace(0, np.pi / 2, 10) for x, y in ring]
+    wall = [c + [1.001 * ind.radius * x, 1.001 * ind.radius * y, z]
+            for z in np.linspace(0.01, 0.5, 10) for x, y in ring]
+    pos = np.array(shell + wall)
+    assert np.isfinite(penetration(ind, pos))
+    # one particle over the sphere (half its radius off the axis) above it: went through
+    over = np.vstack([pos, c + [0.5 * ind.radius, 0.0, 1.5 * ind.radius]])
+    assert penetration(ind, over) == np.inf

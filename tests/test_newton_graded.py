@@ -17,25 +17,32 @@ from test_graded import graded_config
 
 def _forces(liquid, n_depths, **protocol):
     d = graded_config(liquid={"model": liquid}, protocol=protocol)
-    # the same geometric depths as graded_config's four, the last n_depths - 4 left out
+    # the same geometric depths as graded_config's four, the last 4 - n_depths left out
     d["indenter"]["depth"] = d["protocol"]["min_depth"] * 5.0 ** ((n_depths - 1) / 3.0)
     d["protocol"]["n_depths"] = n_depths
     lines = []
-    recs = Simulation(Scene.from_config(parse_config(d)), log=lines.append).run()
+    sim = Simulation(Scene.from_config(parse_config(d)), log=lines.append)
+    recs = sim.run()
     assert all(r.converged for r in recs)
-    return np.array([r.force for r in recs]), lines
+    return np.array([r.force for r in recs]), lines, sim.indenter.radius
 
 
 @pytest.mark.parametrize("liquid,n_depths", [("springs", 4), ("area", 3)])
 def test_newton_relaxes_a_graded_film_to_the_tight_equilibrium(liquid, n_depths):
     """Newton at relax_ftol 1e-5 gamma a against unit-mass FIRE at 1e-7 (the reference of
     test_frozen_masses, whose frozen-mass FIRE at 1e-5 is within 5.2e-5 / 1.9e-5 of it).
-    Measured: within 1.9e-4 (springs) and 1.5e-4 (area), no fallback. Tolerance 5e-4, as
-    there (ten times the frozen run's error; 2.6 times Newton's). The area film's fourth
-    depth is left out for the reason given there (two equilibria at 1e-7)."""
-    ref, _ = _forces(liquid, n_depths, relax_ftol=1e-7)
-    F, lines = _forces(liquid, n_depths, solver="newton", max_move=4.0)
+    Measured: within 9.1e-6 (springs) and 1.6e-6 (area), no fallback, the longest probe move
+    1.01 probe radii. Tolerance 1e-4: ten times Newton's error, below the frozen-mass run's.
+    The area film's fourth depth is left out for the reason given there (two equilibria at
+    1e-7)."""
+    ref, _, _ = _forces(liquid, n_depths, relax_ftol=1e-7)
+    F, lines, radius = _forces(liquid, n_depths, solver="newton", max_move=4.0,
+                               relax_ftol=1e-5)
     assert not [m for m in lines if "falling back" in m], lines
-    assert any(m.startswith("newton at") for m in lines)
+    # the probe's positions at Newton's relaxations ("newton at depth X a"): some moves are
+    # longer than the default's half radius, so the longer moves are what is tested
+    at = [float(m.split("depth ")[1].split(" a")[0]) for m in lines
+          if m.startswith("newton at")]
+    assert max(np.diff(at)) > 0.5 * radius, (at, radius)
     rel = np.abs(F / ref - 1.0)
-    assert rel.max() <= 5e-4, rel
+    assert rel.max() <= 1e-4, rel
