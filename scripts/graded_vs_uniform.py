@@ -12,7 +12,7 @@ Two scenes (``--scene``):
 * ``R8area``: the issue's scene, the regime-IV study's R8 film (R/l_c = 8, gamma/Y = 1e-3,
   eps = 8e-4, domain R + 3 l_c) with tension-field + area, probe 0.67 l_c, five depths 0.3
   -> 1.4 l_curv; FIRE with frozen masses (``preconditioner = "frozen"``) at the default
-  tolerances. Cases: lattice l_c/a = 3 and 6; graded (bath l_c/2, film l_c/4, probe l_c/8,
+  tolerances. Cases: lattice l_c/a = 3, 6 and 12; graded (bath l_c/2, film l_c/4, probe l_c/8,
   growth 1.2) and the same halved (growth 1.1). Results in
   docs/graded_vs_uniform_R8area.json.
 
@@ -96,6 +96,7 @@ SCENES = {
         protocol={"preconditioner": "frozen", "relax_max_iter": 400000},
         cases={"lattice3": {"mesh": "lattice", "spacing": LC / 3},
                "lattice6": {"mesh": "lattice", "spacing": LC / 6},
+               "lattice12": {"mesh": "lattice", "spacing": LC / 12},
                **GRADED},
         out="docs/graded_vs_uniform_R8area.json"),
 }
