@@ -69,6 +69,8 @@ def run(config, out, overwrite, resume, quiet, threads):
         previous = signal.signal(signal.SIGTERM, _terminate)
     except (ValueError, OSError):  # not the main thread (e.g. some test runners)
         previous = None
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = quiet_unraisable(got, previous_hook)
     try:
         _run(config, out, overwrite, resume, quiet, threads)
     except KeyboardInterrupt as e:
@@ -77,8 +79,22 @@ def run(config, out, overwrite, resume, quiet, threads):
         raise OneLineError(f"{what}; {_after_interrupt(e, resume)}",
                            128 + (got[0] if got else signal.SIGINT)) from None
     finally:
+        sys.unraisablehook = previous_hook
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def quiet_unraisable(got: list, default):
+    """A ``sys.unraisablehook`` for the run: the SIGTERM handler's KeyboardInterrupt, when it
+    is raised while a finaliser (e.g. a weakref callback) runs, is swallowed there and Python
+    prints it as "Exception ignored in ..." with a traceback (seen once in CI);
+    ``request_stop`` has already carried the stop, so that one is not printed. Anything
+    else, and anything before a signal (``got`` empty), goes to ``default``."""
+    def hook(u):
+        if got and isinstance(u.exc_value, KeyboardInterrupt):
+            return
+        default(u)
+    return hook
 
 
 def _after_interrupt(e: KeyboardInterrupt, resume: bool) -> str:

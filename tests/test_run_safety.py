@@ -378,3 +378,23 @@ def test_a_stop_request_is_honoured_even_if_its_exception_was_swallowed(tmp_path
         mr.run(cfg, out=tmp_path / "run", log=log)
     assert not (tmp_path / "run" / "force.csv").exists()  # not finished
     mr._STOP[0] = None
+
+
+def test_a_sigterm_swallowed_by_a_finaliser_prints_no_traceback():
+    # the handler's KeyboardInterrupt raised inside a weakref callback reaches
+    # sys.unraisablehook ("Exception ignored in ...", seen once in CI); after our signal it is
+    # not printed, anything else still is
+    import types
+
+    from mdfilm.cli.run_cmd import quiet_unraisable
+
+    seen = []
+    got = []
+    hook = quiet_unraisable(got, seen.append)
+    ki = types.SimpleNamespace(exc_value=KeyboardInterrupt("signal 15"))
+    other = types.SimpleNamespace(exc_value=ValueError("a real bug"))
+    hook(ki)  # before any signal: not ours, shown
+    got.append(15)
+    hook(ki)  # ours: swallowed
+    hook(other)  # anything else: shown
+    assert seen == [ki, other]
