@@ -78,21 +78,19 @@ class RelaxResult:
 
 def penetration(indenter, pos: np.ndarray) -> float:
     """How deep the deepest particle of ``pos`` (N, 3) sits inside the probe (a) at its
-    current depth; infinite when a particle inside it is above its centre (the sphere has
-    passed it, and the penalty would push it up and out through the top), or when a
-    particle right above the sphere (closer to its axis than 0.9 of its radius, above its
-    centre) is outside it: the sphere has gone through the film in one move. The second was seen with
-    a 0.22 a probe on a graded mesh moved 0.77 a while the predictor moved the film 0.23 a:
-    no particle was inside, and the move passed the check. (No minimum image: the probe
-    sits at the box's centre.)"""
+    current depth; infinite when a particle above its centre is inside it (the sphere has
+    passed it, and the penalty would push it up and out through the top) or right above it
+    (closer to its axis than 0.9 of its radius: the sphere has gone through the film in one
+    move; seen with a 0.22 a probe on a graded mesh moved 0.77 a while the predictor moved
+    the film 0.23 a, no particle inside). No minimum image: the probe sits at the box's
+    centre."""
     d = pos - np.array([indenter.cx, indenter.cy, indenter.cz])
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
     inside = r < indenter.radius
-    # the column right above the sphere, 10 % narrower than it: a film that wraps the sphere
-    # to its equator and rises beside it is not refused
-    above = ((np.hypot(d[:, 0], d[:, 1]) < (1.0 - THROUGH_MARGIN) * indenter.radius)
-             & ~inside)
-    if ((inside | above) & (d[:, 2] > 0.0)).any():
+    # the column over the sphere, 10 % narrower than it: a film that wraps the sphere to its
+    # equator and rises beside it is not refused
+    column = np.hypot(d[:, 0], d[:, 1]) < (1.0 - THROUGH_MARGIN) * indenter.radius
+    if ((inside | column) & (d[:, 2] > 0.0)).any():
         return float("inf")
     return float(max(0.0, indenter.radius - r.min()))
 

@@ -181,12 +181,11 @@ def _numerics(r) -> None:
         L.line(f"  dynamics: speed {scene.speed():.4g} a/tau{ramp}, damping "
                f"{scene.damping():.4g}/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
     else:
-        how = {"fire": "FIRE", "newton": f"Newton ({p.newton_preconditioner}-preconditioned "
-               "trust region)", "sequenced": "FIRE after coarse lattices"}.get(p.solver,
-                                                                                 p.solver)
-        masses = "" if p.preconditioner == "none" else (
-            f", {'FIRE fallback with ' if p.solver == 'newton' else ''}{p.preconditioner} "
-            "masses")
+        how = {"fire": "FIRE", "sequenced": "FIRE after coarse lattices",
+               "newton": f"Newton ({p.newton_preconditioner}-preconditioned trust region)"}
+        how = how.get(p.solver, p.solver)
+        fallback = "FIRE fallback with " if p.solver == "newton" else ""
+        masses = "" if p.preconditioner == "none" else f", {fallback}{p.preconditioner} masses"
         L.line(f"  relaxation: {how}{masses} to max force < {p.relax_ftol:g} gamma a "
                f"(= {p.relax_ftol * units.force:.3g} N), at most {p.relax_max_iter} "
                f"evaluations per depth; probe moves of at most {p.max_move:g} probe radii")
