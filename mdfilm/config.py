@@ -277,7 +277,8 @@ class Protocol:
     #: the probe >= 2 and the film >= 5 of the coarsest spacings, at most 3)
     levels: int | str = AUTO
     #: the Newton solver's preconditioner: "amg" (a V-cycle on the stiff Hessian) | "jacobi"
-    #: (its 3x3 diagonal blocks)
+    #: (its 3x3 diagonal blocks) | "direct" (its sparse factorisation, rebuilt when the solves
+    #: since the last build cost as much as a build)
     newton_preconditioner: str = "amg"
     record_every: int | str = AUTO  #: steps between records (dynamic mode), or "auto"
     imperfection: float = 1e-3  #: amplitude of the seeded z noise [a]
@@ -601,7 +602,7 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
         "preconditioner": _choice("block_jacobi", "frozen", "none"),
         "solver": _choice("fire", "newton", "sequenced"),
         "levels": _integer("coarse levels", lo=0, hi=8, auto=True),
-        "newton_preconditioner": _choice("amg", "jacobi"),
+        "newton_preconditioner": _choice("amg", "jacobi", "direct"),
         "record_every": _integer("steps", lo=1, hi=MAX_COUNT, auto=True),
         "imperfection": _number("amplitude in reduced units of a", lo=0, lo_open=False),
     },

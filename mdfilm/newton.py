@@ -82,6 +82,14 @@ def _fmax(f: np.ndarray) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", f, f).max()))
 
 
+#: ``preconditioner = "direct"``: the factor is rebuilt after this many Hessian-vector
+#: products (``StiffPreconditioner.pay_back``): on the paper's film (68k unknowns) a build
+#: took 5.6-7.0 s, a preconditioned product 31 ms (4 ms for the forces, 27 ms for the
+#: solve), so ~200 products cost one build; or after this many trial steps
+DIRECT_PAY_BACK = 200
+DIRECT_REBUILD_EVERY = 50
+
+
 class NewtonTR:
     """Truncated-Newton trust-region minimiser with the call shape of :class:`FIRE`.
 
@@ -115,7 +123,7 @@ class NewtonTR:
 
     def __init__(self, force_fn, system, pos, ftol=1e-5, max_evals=200_000, extra_stop=None,
                  preconditioner="amg", max_move=0.2, shift=None, fd_step=1e-6,
-                 max_cg=300, rebuild_every=5, forcing=0.1, reuse_precond=False,
+                 max_cg=300, rebuild_every=None, forcing=0.1, reuse_precond=False,
                  fd="forward", max_coarse=500, cycle="own", tr_norm="M"):
         self.force_fn = force_fn
         self.system = system
@@ -128,8 +136,13 @@ class NewtonTR:
         # the shift keeps M definite (the free in-plane translations of a periodic bath);
         # small against every stiffness the film has, so low modes stay well preconditioned
         shift = 1e-2 * k_liq if shift is None else float(shift)
+        direct = preconditioner == "direct"
+        if rebuild_every is None:
+            rebuild_every = DIRECT_REBUILD_EVERY if direct else 5
+        # a factorisation costs ~10^3 force evaluations: kept for DIRECT_PAY_BACK products
         self.pc = StiffPreconditioner(system, preconditioner, shift, rebuild_every,
-                                      max_coarse=max_coarse, cycle=cycle)
+                                      max_coarse=max_coarse, cycle=cycle,
+                                      pay_back=DIRECT_PAY_BACK if direct else None)
         self.fd_step = float(fd_step)
         if fd not in ("central", "forward"):
             raise ValueError(f"fd must be 'central' or 'forward', not {fd!r}")
@@ -288,7 +301,9 @@ class NewtonTR:
             g = -f.reshape(-1)
             if st.it == 0 and st.n_reject == 0:
                 self._initial_radius(g)
+            n0 = self._n_hvp
             p, Hp, why, pn2 = self._steihaug(x, g, self.delta, self._rtol(st))
+            self.pc.spent += self._n_hvp - n0
             if why == "budget":
                 return self._result(False, st, f"evaluation budget ({self.max_evals}) spent")
             stop = self._take_step(x, f, g, p, Hp, why, pn2, st)

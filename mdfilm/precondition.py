@@ -119,22 +119,75 @@ def _seeded_global_rng(seed: int):
         np.random.set_state(state)
 
 
+#: the Newton solver's preconditioners (``[protocol] newton_preconditioner``)
+KINDS = ("amg", "ilu", "jacobi", "direct")
+
+
+def direct_backend() -> str:
+    """Which sparse direct solver ``preconditioner = "direct"`` uses here: ``"cholmod"``
+    (CHOLMOD's supernodal Cholesky through ``cholespy``, a dependency where it has wheels:
+    x86_64) or ``"superlu"`` (``scipy.sparse.linalg.splu`` with symmetric pivoting: the same
+    factor's solve to rounding, slower: 8.2 s against 4.7 s for the paper film's 68k x 68k
+    matrix, docs/MESH.md)."""
+    try:
+        import cholespy  # noqa: F401
+    except ImportError:
+        return "superlu"
+    return "cholmod"
+
+
+def _direct_solve(M):
+    """``r -> M^-1 r`` for the SPD matrix ``M`` (CSR, 3N x 3N) by a sparse factorisation with
+    a fill-reducing ordering (:func:`direct_backend`)."""
+    A = M.tocsr()
+    A.sort_indices()
+    n = A.shape[0]
+    if direct_backend() == "superlu":
+        import scipy.sparse.linalg as spla
+
+        lu = spla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        return lambda r: lu.solve(np.asarray(r, dtype=np.float64))
+    import cholespy
+
+    solver = cholespy.CholeskySolverD(n, A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                                      np.ascontiguousarray(A.data, dtype=np.float64),
+                                      cholespy.MatrixType.CSR)
+
+    def solve(r: np.ndarray) -> np.ndarray:
+        out = np.empty(n)
+        solver.solve(np.ascontiguousarray(r, dtype=np.float64), out)
+        return out
+
+    return solve
+
+
 class StiffPreconditioner:
     """The Newton solver's preconditioner: ``M = H_stiff + shift I`` (3N x 3N,
     :func:`mdfilm.hessian.stiff_hessian`) and an approximate inverse of it.
 
     ``kind = "amg"``: one V-cycle of ``pyamg`` smoothed aggregation with the rigid modes as
-    near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``.
+    near-null space (sparse-LU coarse solve); ``"ilu"``: ``scipy.sparse.linalg.spilu``;
+    ``"direct"``: ``M``'s sparse factorisation (:func:`direct_backend`), an exact inverse of
+    ``M``: on a graded mesh's tension-field sheet a V-cycle misses the slack and
+    wrinkled directions' near-zero stiffness (a CG that did not reach rtol 0.1 in 500
+    products) where the factor takes 2 (docs/MESH.md, "A direct factorisation").
     ``M`` can also define the trust-region norm (:meth:`mnorm2`), so the two change together.
 
     :meth:`build` at positions ``x`` ((N, 3), a); :attr:`stale` once ``rebuild_every`` trial
-    steps were taken with it (the caller counts them in :attr:`age`). ``n_builds`` and
-    ``t_builds`` [s] count the builds.
+    steps were taken with it (the caller counts them in :attr:`age`), or, with
+    ``pay_back``, once the caller's Hessian-vector products since the build reached
+    ``pay_back`` (the caller adds them to :attr:`spent`): a factorisation costs as much
+    as ~10^2 preconditioned products, and a stale one only costs more products, so it is
+    rebuilt when the products since its build could have paid for a new one (the
+    ski-rental rule: rent until the rent paid equals the price). Counted in
+    products, not seconds, so that a run and its resumed checkpoint take the same steps.
+    ``n_builds`` and ``t_builds`` [s] count the builds.
     """
 
     def __init__(self, system, kind: str = "amg", shift: float = 0.0, rebuild_every: int = 5,
-                 max_coarse: int = 500, cycle: str = "own"):
-        if kind not in ("amg", "ilu", "jacobi"):
+                 max_coarse: int = 500, cycle: str = "own", pay_back: int | None = None):
+        if kind not in KINDS:
             raise ValueError(f"unknown preconditioner {kind!r}")
         if cycle not in ("own", "pyamg"):
             raise ValueError(f"unknown cycle {cycle!r}")
@@ -154,6 +207,9 @@ class StiffPreconditioner:
         self.M = None
         self._apply = None
         self.age = 0
+        self.pay_back = pay_back
+        self.spent = 0  #: the caller's Hessian-vector products since the last build
+        self.t_last = 0.0  #: wall time of the last build [s]
         self.n_builds = 0
         self.t_builds = 0.0
 
@@ -163,7 +219,8 @@ class StiffPreconditioner:
 
     @property
     def stale(self) -> bool:
-        return self._apply is None or self.age >= self.rebuild_every
+        return (self._apply is None or self.age >= self.rebuild_every
+                or (self.pay_back is not None and self.spent >= self.pay_back))
 
     def discard(self) -> None:
         self._apply = None
@@ -202,10 +259,14 @@ class StiffPreconditioner:
             import scipy.sparse.linalg as spla
 
             self._apply = spla.spilu(M.tocsc(), drop_tol=1e-4, fill_factor=10).solve
+        elif self.kind == "direct":
+            self._apply = _direct_solve(M)
         self.M = M
         self.age = 0
+        self.spent = 0
+        self.t_last = time.perf_counter() - t0
         self.n_builds += 1
-        self.t_builds += time.perf_counter() - t0
+        self.t_builds += self.t_last
 
     def _vcycle(self, b: np.ndarray, lvl: int = 0) -> np.ndarray:
         """One V-cycle from a zero guess on ``levels[lvl]`` (what pyamg's ``__solve`` does:

@@ -193,3 +193,29 @@ def test_stiff_hessian_covers_the_continuum_models(lat):
     ref = sum(_dense(t, pos, lat.box) for t in terms) + 1e-3 * np.eye(3 * lat.n)
     assert np.allclose(S, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
     assert np.linalg.eigvalsh(S).min() >= 1e-3 * (1 - 1e-6)
+
+
+def test_bending_is_exact_for_flat_hinges_on_a_graded_mesh():
+    # On an irregular mesh each hinge's own flat gradient g (mdfilm.forces.bending
+    # ._flat_hinge_gradient) makes C w g g^T (x) n n^T the exact Hessian of the flat sheet's
+    # hinges; with the lattice's constants it was a factor ~s^2 off for hinges of side s
+    # (s ~ 0.2 a at the tiny graded film's probe: ~25x too soft there). Same tolerance.
+    from mdfilm.config import parse_config
+    from mdfilm.forces.bending import Bending
+    from mdfilm.scene import Scene
+    from test_graded import graded_config
+
+    scene = Scene.from_config(parse_config(graded_config()))
+    mesh = scene.mesh
+    assert not mesh.uniform
+    t = Bending.build(scene)
+    assert not t.uniform and t.C > 0
+    pos = np.zeros((mesh.n, 3))
+    pos[:, :2] = mesh.positions[:, :2]
+    lat = SimpleNamespace(box=mesh.box, is_sheet=mesh.is_sheet)
+    # random directions that move only the sheet's hinges, and pure z ones (the part that
+    # the lattice's g = (1, -1, -1, 1) got wrong; in-plane parts are zero at a flat state)
+    dirs = _random_directions(mesh.n, k=2, seed=7)
+    z = np.zeros((mesh.n, 3))
+    z[:, 2] = np.random.default_rng(8).standard_normal(mesh.n)
+    _check_exact(lat, t, pos, dirs + [z])

@@ -27,17 +27,21 @@ def _forces(liquid, n_depths, **protocol):
     return np.array([r.force for r in recs]), lines, sim.indenter.radius
 
 
-@pytest.mark.parametrize("liquid,n_depths", [("springs", 4), ("area", 3)])
-def test_newton_relaxes_a_graded_film_to_the_tight_equilibrium(liquid, n_depths):
+@pytest.mark.parametrize("liquid,n_depths,pre", [("springs", 4, "amg"), ("area", 3, "amg"),
+                                                 ("springs", 4, "direct")])
+def test_newton_relaxes_a_graded_film_to_the_tight_equilibrium(liquid, n_depths, pre):
     """Newton at relax_ftol 1e-5 gamma a against unit-mass FIRE at 1e-7 (the reference of
     test_frozen_masses, whose frozen-mass FIRE at 1e-5 is within 5.2e-5 / 1.9e-5 of it).
-    Measured: within 9.1e-6 (springs) and 1.6e-6 (area), no fallback, the longest probe move
-    1.01 probe radii. Tolerance 1e-4: ten times Newton's error, below the frozen-mass run's.
+    Measured: within 8.8e-6 (springs) and 3.1e-6 (area), no fallback, the longest probe move
+    1.01 probe radii (9.1e-6 and 1.6e-6 before the bending term's sparse Hessian used each
+    hinge's own gradient on graded meshes). Tolerance 1e-4: ten times Newton's error, below the frozen-mass run's.
+    The same with the direct factorisation as preconditioner (newton_preconditioner =
+    "direct"): measured within 7.4e-6.
     The area film's fourth depth is left out for the reason given there (two equilibria at
     1e-7)."""
     ref, _, _ = _forces(liquid, n_depths, relax_ftol=1e-7)
     F, lines, radius = _forces(liquid, n_depths, solver="newton", max_move=4.0,
-                               relax_ftol=1e-5)
+                               relax_ftol=1e-5, newton_preconditioner=pre)
     assert not [m for m in lines if "falling back" in m], lines
     # the probe's positions at Newton's relaxations ("newton at depth X a"): some moves are
     # longer than the default's half radius, so the longer moves are what is tested

@@ -123,13 +123,44 @@ def bending_hessian(H, pos, box, hinges, C, w):
                       c * nx * nz, c * ny * nz)
 
 
+@nb.njit(inline="always", cache=True)
+def _flat_hinge_gradient(pos, hinges, h, Lx, Ly, iLx, iLy):
+    """``g`` of a flat hinge ``h`` on any mesh: ``theta ~ g . dz`` for out-of-plane
+    displacements ``dz`` of ``(i, j, k, l)``. Each wing ``p`` (i, l) rises above the line of
+    the shared edge ``j-k`` by ``dz_p - ((1 - t_p) dz_j + t_p dz_k)`` over its distance ``h_p``
+    from that line (``t_p`` its foot's position along the edge): ``g = (1/h_i,
+    -(1-t_i)/h_i - (1-t_l)/h_l, -t_i/h_i - t_l/h_l, 1/h_l)``, which sums to zero and
+    vanishes on a tilt. On an equilateral hinge of unit side, (2/sqrt 3)(1, -1, -1, 1).
+    Zeros for a degenerate hinge."""
+    i, j, k, l = hinges[h, 0], hinges[h, 1], hinges[h, 2], hinges[h, 3]
+    ex, ey, ez = pair_vector(pos, j, k, Lx, Ly, iLx, iLy)
+    ee = ex * ex + ey * ey + ez * ez
+    out = np.zeros(4)
+    if ee == 0.0:
+        return out
+    for p, q in ((i, 0), (l, 3)):
+        ux, uy, uz = pair_vector(pos, j, p, Lx, Ly, iLx, iLy)
+        t = (ux * ex + uy * ey + uz * ez) / ee
+        dx, dy, dz = ux - t * ex, uy - t * ey, uz - t * ez
+        hp = np.sqrt(dx * dx + dy * dy + dz * dz)
+        if hp == 0.0:
+            return np.zeros(4)
+        out[q] = 1.0 / hp
+        out[1] -= (1.0 - t) / hp
+        out[2] -= t / hp
+    return out
+
+
 @nb.njit(cache=True)
-def bending_sparse(pos, box, hinges, C, w):
+def bending_sparse(pos, box, hinges, C, w, geometric=False):
     """(rows, cols, vals), 144 a hinge: the flat hinge's rank-one stiffness
-    ``c g g^T (x) n n^T`` with ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` (``theta ~
-    g . dz (2/sqrt(3))``; ``c``, ``n`` from :func:`_hinge_block`, whose diagonal blocks
-    :func:`bending_hessian` adds): exact for a flat equilateral hinge, positive
-    semi-definite everywhere."""
+    ``c g g^T (x) n n^T``; ``n`` from :func:`_hinge_block`. On the uniform lattice
+    (``geometric`` False) ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` and ``c`` from
+    :func:`_hinge_block` (``theta ~ g . dz (2/sqrt(3))``), whose diagonal blocks
+    :func:`bending_hessian` adds; on any other mesh (``geometric``) ``g`` is each hinge's own
+    (:func:`_flat_hinge_gradient`, at ``pos``) and ``c = C w``: the lattice's constants would
+    make a hinge of side ``s`` a factor ``s^2`` too soft (~10^-3 at a graded mesh's probe).
+    Exact for a flat hinge, positive semi-definite everywhere."""
     nh = hinges.shape[0]
     rows = np.empty(144 * nh, np.int64)
     cols = np.empty(144 * nh, np.int64)
@@ -140,10 +171,14 @@ def bending_sparse(pos, box, hinges, C, w):
     at = 0
     for h in range(nh):
         c, nx, ny, nz = _hinge_block(pos, hinges, h, C, w, Lx, Ly, iLx, iLy)
+        g = sign
+        if geometric:
+            g = _flat_hinge_gradient(pos, hinges, h, Lx, Ly, iLx, iLy)
+            c = C * w[h] if c != 0.0 else 0.0
         n = (nx, ny, nz)
         for p in range(4):
             for q in range(4):
-                s = c * sign[p] * sign[q]
+                s = c * g[p] * g[q]
                 for a in range(3):
                     for b in range(3):
                         rows[at] = 3 * hinges[h, p] + a
@@ -260,7 +295,7 @@ class Bending(Term):
     def hessian_sparse(self, pos, box):
         if self.C <= 0 or len(self.hinges) == 0:
             return EMPTY
-        return bending_sparse(pos, box, self.hinges, self.C, self.weight)
+        return bending_sparse(pos, box, self.hinges, self.C, self.weight, not self.uniform)
 
     def params(self):
         return {"bending_modulus": self.bending_modulus, "C": self.C,
