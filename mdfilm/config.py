@@ -277,8 +277,8 @@ class Protocol:
     #: the probe >= 2 and the film >= 5 of the coarsest spacings, at most 3)
     levels: int | str = AUTO
     #: the Newton solver's preconditioner: "amg" (a V-cycle on the stiff Hessian) | "jacobi"
-    #: (its 3x3 diagonal blocks) | "direct" (its sparse factorisation, rebuilt when the solves
-    #: since the last build cost as much as a build)
+    #: (its 3x3 diagonal blocks) | "direct" (its sparse factorisation, rebuilt after 200
+    #: Hessian-vector products or 50 trial steps)
     newton_preconditioner: str = "amg"
     record_every: int | str = AUTO  #: steps between records (dynamic mode), or "auto"
     imperfection: float = 1e-3  #: amplitude of the seeded z noise [a]

@@ -23,8 +23,10 @@ actual energy decrease is at least a fraction of the predicted one.
   terms' Hessian plus a small shift), by one V-cycle of ``pyamg`` smoothed aggregation with
   the rigid modes as near-null space (``preconditioner = "amg"``), by the inverse of its
   3x3 diagonal blocks (``"jacobi"``: no assembly, no hierarchy; ``M`` is then those blocks), or
-  by ``scipy.sparse.linalg.spilu`` (``"ilu"``). It is rebuilt at each depth's start and after
-  ``rebuild_every`` trial steps (``reuse_precond``: kept across depths instead). The
+  by ``scipy.sparse.linalg.spilu`` (``"ilu"``), or exactly by its sparse factorisation
+  (``"direct"``: :func:`mdfilm.precondition.direct_backend`). It is rebuilt at each depth's
+  start and after ``rebuild_every`` trial steps (``reuse_precond``: kept across depths
+  instead); ``"direct"`` also after :data:`DIRECT_PAY_BACK` Hessian-vector products. The
   trust-region norm ``W`` is ``M`` (``tr_norm = "M"``) or the preconditioner's own
   (``"cg"``, carried by the CG recurrences: no matrix products).
 * ``reuse_precond``, ``tr_norm = "cg"`` and ``max_coarse`` are options, off by default
@@ -106,11 +108,12 @@ class NewtonTR:
         ``extra_stop()`` holds.
     max_evals : int
         Force-evaluation budget per :meth:`minimize` call; beyond it the call fails.
-    preconditioner : "amg" | "jacobi" | "ilu"
+    preconditioner : "amg" | "jacobi" | "ilu" | "direct"
     fd : "forward" | "central"
         Finite differences of the Hessian-vector products (1 or 2 evaluations each).
     rebuild_every, reuse_precond, max_coarse, cycle
-        The preconditioner's rebuild interval (trial steps), whether it is kept from one
+        The preconditioner's rebuild interval (trial steps; default 5, and
+        :data:`DIRECT_REBUILD_EVERY` for ``"direct"``), whether it is kept from one
         :meth:`minimize` call to the next, the coarsest level's size and the V-cycle
         (:class:`~mdfilm.precondition.StiffPreconditioner`).
     tr_norm : "cg" | "M"

@@ -125,9 +125,9 @@ KINDS = ("amg", "ilu", "jacobi", "direct")
 
 def direct_backend() -> str:
     """Which sparse direct solver ``preconditioner = "direct"`` uses here: ``"cholmod"``
-    (CHOLMOD's supernodal Cholesky through ``cholespy``, a dependency where it has wheels:
-    x86_64) or ``"superlu"`` (``scipy.sparse.linalg.splu`` with symmetric pivoting: the same
-    factor's solve to rounding, slower: 8.2 s against 4.7 s for the paper film's 68k x 68k
+    (CHOLMOD's sparse Cholesky through ``cholespy``, a dependency where it has wheels:
+    x86_64) or ``"superlu"`` (``scipy.sparse.linalg.splu`` with symmetric pivoting: another
+    factorisation of the same matrix, the same solve to rounding, slower: 8.2 s against 4.7 s for the paper film's 68k x 68k
     matrix, docs/MESH.md)."""
     try:
         import cholespy  # noqa: F401

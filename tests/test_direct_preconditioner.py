@@ -88,3 +88,25 @@ def test_pay_back_rule_rebuilds_after_its_products(state):
     plain.build(state.system.pos)
     plain.spent = 10**9
     assert not plain.stale
+
+
+def test_newton_rebuilds_the_factor_by_its_products(state, monkeypatch):
+    # the wiring of the rule: NewtonTR counts its products into the preconditioner, so a
+    # budget of one product rebuilds at every step that took one, and a budget no relaxation
+    # reaches builds once (the trial-step cap, 50, is above this relaxation's steps)
+    from mdfilm import newton
+
+    def relax(budget):
+        monkeypatch.setattr(newton, "DIRECT_PAY_BACK", budget)
+        x = state.system.pos.copy()
+        x[:, 2] += 1e-3 * np.sin(3.0 * x[:, 0])  # off the equilibrium, a few steps away
+        nt = newton.NewtonTR(state.system.constrained_forces, state.system, x, ftol=1e-6,
+                             preconditioner="direct")
+        res = nt.minimize()
+        assert res.converged, res.reason
+        return res
+
+    once = relax(10**9)
+    assert once.n_precond == 1 and 1 < once.n_newton < newton.DIRECT_REBUILD_EVERY
+    every = relax(1)
+    assert every.n_precond >= every.n_newton, (every.n_precond, every.n_newton)

@@ -213,8 +213,8 @@ def test_bending_is_exact_for_flat_hinges_on_a_graded_mesh():
     pos = np.zeros((mesh.n, 3))
     pos[:, :2] = mesh.positions[:, :2]
     lat = SimpleNamespace(box=mesh.box, is_sheet=mesh.is_sheet)
-    # random directions that move only the sheet's hinges, and pure z ones (the part that
-    # the lattice's g = (1, -1, -1, 1) got wrong; in-plane parts are zero at a flat state)
+    # random directions of every particle, and pure z ones (the part that the lattice's
+    # g = (1, -1, -1, 1) got wrong; in-plane parts are zero at a flat state)
     dirs = _random_directions(mesh.n, k=2, seed=7)
     z = np.zeros((mesh.n, 3))
     z[:, 2] = np.random.default_rng(8).standard_normal(mesh.n)

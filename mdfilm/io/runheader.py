@@ -181,13 +181,14 @@ def _numerics(r) -> None:
         L.line(f"  dynamics: speed {scene.speed():.4g} a/tau{ramp}, damping "
                f"{scene.damping():.4g}/tau, kT = {cfg.integrator.temperature:g} gamma a^2")
     else:
-        pre = p.newton_preconditioner
-        if pre == "direct":
+        backend = ""
+        if p.newton_preconditioner == "direct":
             from ..precondition import direct_backend
 
-            pre = f"direct ({direct_backend()})"
+            backend = f", {direct_backend()}"
         how = {"fire": "FIRE", "sequenced": "FIRE after coarse lattices",
-               "newton": f"Newton ({pre}-preconditioned trust region)"}
+               "newton": f"Newton ({p.newton_preconditioner}-preconditioned trust region"
+                         f"{backend})"}
         how = how.get(p.solver, p.solver)
         fallback = "FIRE fallback with " if p.solver == "newton" else ""
         masses = "" if p.preconditioner == "none" else f", {fallback}{p.preconditioner} masses"
