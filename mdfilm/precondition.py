@@ -127,8 +127,8 @@ def direct_backend() -> str:
     """Which sparse direct solver ``preconditioner = "direct"`` uses here: ``"cholmod"``
     (CHOLMOD's sparse Cholesky through ``cholespy``, a dependency where it has wheels:
     x86_64) or ``"superlu"`` (``scipy.sparse.linalg.splu`` with symmetric pivoting: another
-    factorisation of the same matrix, the same solve to rounding, slower: 8.2 s against 4.7 s for the paper film's 68k x 68k
-    matrix, docs/MESH.md)."""
+    factorisation of the same matrix, the same solve to rounding, slower: 8.2 s against 4.7 s
+    for the paper film's 68k x 68k matrix, docs/MESH.md)."""
     try:
         import cholespy  # noqa: F401
     except ImportError:
@@ -209,7 +209,6 @@ class StiffPreconditioner:
         self.age = 0
         self.pay_back = pay_back
         self.spent = 0  #: the caller's Hessian-vector products since the last build
-        self.t_last = 0.0  #: wall time of the last build [s]
         self.n_builds = 0
         self.t_builds = 0.0
 
@@ -264,9 +263,8 @@ class StiffPreconditioner:
         self.M = M
         self.age = 0
         self.spent = 0
-        self.t_last = time.perf_counter() - t0
         self.n_builds += 1
-        self.t_builds += self.t_last
+        self.t_builds += time.perf_counter() - t0
 
     def _vcycle(self, b: np.ndarray, lvl: int = 0) -> np.ndarray:
         """One V-cycle from a zero guess on ``levels[lvl]`` (what pyamg's ``__solve`` does:

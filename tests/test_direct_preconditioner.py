@@ -75,7 +75,7 @@ def test_pay_back_rule_rebuilds_after_its_products(state):
     pc = StiffPreconditioner(state.system, kind="direct", shift=1e-2, rebuild_every=50,
                              pay_back=200)
     pc.build(state.system.pos)
-    assert not pc.stale and pc.t_last > 0.0
+    assert not pc.stale and pc.n_builds == 1
     pc.spent = 199
     assert not pc.stale
     pc.spent = 200
