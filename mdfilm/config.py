@@ -194,6 +194,8 @@ class Film:
     youngs_modulus: float  #: Young's modulus E [Pa]
     poisson_ratio: float = 1.0 / 3.0  #: enters only B; the lattice's own is 1/3
     model: str = "lattice"  #: "lattice" (Seung-Nelson bonds) | "tension_field" (relaxed StVK)
+    #: kappa of the tension-field sheet's shape regulariser [-] (0: none, the default)
+    shape_regularization: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -544,6 +546,11 @@ CHECKS: dict[str, dict[str, Callable[[Any], Any]]] = {
             range_text="a Poisson ratio in (-1, 0.5)",
             hint="an isotropic elastic solid has -1 < nu < 1/2"),
         "model": _choice("lattice", "tension_field"),
+        "shape_regularization": _number(
+            "dimensionless shape-regulariser strength kappa", lo=0, lo_open=False, hi=1.0,
+            hi_open=False, range_text="a number in [0, 1]",
+            hint="0 (the default) leaves the slack sheet's triangles free to collapse; "
+                 "0.01 holds them (docs/CONFIG.md)"),
     },
     "liquid": {
         "surface_tension": _number("surface tension in N/m", lo=0),
@@ -694,7 +701,8 @@ class Config:
         a sweep's config hash, is what it was before the mesh layer); ``protocol.levels``
         unless ``solver = "sequenced"`` reads it; ``protocol.max_move`` at its default (so
         a config that does not write it keeps the identity it had before the key existed) or
-        in dynamic mode (which does not read it)."""
+        in dynamic mode (which does not read it); ``film.shape_regularization`` at its
+        default (the same reason)."""
         d = self.to_dict()
         if self.domain.mesh == "lattice":
             for k in GRADED_ONLY_KEYS:
@@ -703,6 +711,8 @@ class Config:
             d["protocol"].pop("levels", None)
         if self.protocol.max_move == Protocol.max_move or self.protocol.mode == "dynamic":
             d["protocol"].pop("max_move", None)
+        if self.film.shape_regularization == Film.shape_regularization:
+            d["film"].pop("shape_regularization", None)
         return d
 
     def to_toml(self) -> str:
@@ -1024,6 +1034,7 @@ def _mm(x: float) -> str:
 def _check_consistency(cfg: Config) -> list[str]:
     """Raise on contradictions between values; return the warnings."""
     _check_lattice(cfg)
+    _check_film_model(cfg)
     _check_depths_and_dt(cfg)
     _check_solver(cfg)
     warn: list[str] = []
@@ -1133,6 +1144,17 @@ def time_step(integrator: Integrator, omega_max: float, source=None
     return dt, limit, (f"warning: integrator.dt = {dt:.4g} tau: omega_max dt = "
                        f"{omega_max * dt:.3g} >= 2, beyond velocity Verlet's stability limit "
                        f"{limit:.4g} tau (allowed by integrator.allow_unstable_dt)")
+
+
+def _check_film_model(cfg: Config) -> None:
+    """``film.shape_regularization`` holds the tension-field sheet's triangles: the bond
+    sheet has its own shear stiffness and no triangles to hold."""
+    f = cfg.film
+    if f.shape_regularization > 0 and f.model == "lattice":
+        raise _err(cfg)("film.shape_regularization", f.shape_regularization,
+                        '0 with film.model = "lattice"',
+                        'the regulariser holds the tension-field sheet\'s triangles; set '
+                        'film.model = "tension_field" or remove the key')
 
 
 def _check_solver(cfg: Config) -> None:

@@ -107,26 +107,32 @@ GAMMA_OVER_Y = 1e-3
 NEWTON = {"solver": "newton", "preconditioner": "none", "relax_max_iter": 400000}
 
 
-def config(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
+def config(spec: SceneSpec, case: str, protocol: dict | None = None,
+           shape_regularization: float = 0.0) -> dict:
     """The case's SI config: the scene by its groups, the case's ``[domain]`` keys;
-    ``protocol`` replaces the scene's solver settings."""
+    ``protocol`` replaces the scene's solver settings; ``shape_regularization`` is
+    ``[film] shape_regularization`` (written only when > 0)."""
     dom = dict(spec.cases[case])
     gr = Groups(spec.R_lc, LC / dom["spacing"], GAMMA_OVER_Y, spec.eps, spec.margin_lc,
                 gamma=GAMMA, rho=RHO, g=G)
     return gr.config(indenter_radius=spec.probe_lc * LC, depth=spec.depths[-1] * spec.lcurv,
                      min_depth=spec.depths[0] * spec.lcurv, n_depths=len(spec.depths),
-                     film={"model": "tension_field"}, liquid={"model": spec.liquid},
+                     film={"model": "tension_field",
+                           **({"shape_regularization": shape_regularization}
+                              if shape_regularization > 0 else {})},
+                     liquid={"model": spec.liquid},
                      domain=dom, protocol={"mode": "quasistatic",
                                            **(spec.protocol if protocol is None else protocol)},
                      run={"threads": 1})
 
 
-def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
+def run_case(spec: SceneSpec, case: str, protocol: dict | None = None,
+             shape_regularization: float = 0.0) -> dict:
     from mdfilm.config import parse_config
     from mdfilm.scene import Scene
     from mdfilm.simulation import Simulation
 
-    cfg = parse_config(config(spec, case, protocol))
+    cfg = parse_config(config(spec, case, protocol, shape_regularization))
     scene = Scene.from_config(cfg)
     # progress on stderr: the Newton moves and fallbacks, with the time of day
     sim = Simulation(scene, log=lambda m: print(time.strftime("%H:%M:%S"), case, m,
@@ -151,7 +157,9 @@ def run_case(spec: SceneSpec, case: str, protocol: dict | None = None) -> dict:
             "n_iter": [int(r.n_iter) for r in recs],
             "converged": [bool(r.converged) for r in recs],
             "archimedes": [float(r.archimedes) for r in recs], "wall_s": wall,
-            "solver": cfg.protocol.solver, "max_move": cfg.protocol.max_move}
+            "solver": cfg.protocol.solver, "max_move": cfg.protocol.max_move,
+            "newton_preconditioner": cfg.protocol.newton_preconditioner,
+            "shape_regularization": cfg.film.shape_regularization}
 
 
 def report(spec: SceneSpec, path: Path) -> None:
@@ -185,16 +193,29 @@ def main() -> None:
                     help="the scene's own solver settings, or the Newton solver")
     ap.add_argument("--max-move", type=float, default=2.0,
                     help="--solver newton: [protocol] max_move (probe radii)")
+    ap.add_argument("--newton-preconditioner", choices=["amg", "direct"], default="amg",
+                    help="--solver newton: [protocol] newton_preconditioner; 'direct' writes "
+                         "to the scene's file with _direct before the suffix")
+    ap.add_argument("--shape-regularization", type=float, default=0.0,
+                    help="[film] shape_regularization (default 0: none); > 0 writes to the "
+                         "scene's file with _ks<value> before the suffix")
     a = ap.parse_args()
     if a.max_move != 2.0 and a.solver != "newton":
         raise SystemExit("--max-move: only with --solver newton")
+    if a.newton_preconditioner != "amg" and a.solver != "newton":
+        raise SystemExit("--newton-preconditioner: only with --solver newton")
     spec = SCENES[a.scene]
     protocol = None
     default_out = Path(spec.out)
     if a.solver == "newton":
         # the scene's tolerances stay; its solver settings are replaced
-        protocol = {**spec.protocol, **NEWTON, "max_move": a.max_move}
-        default_out = default_out.with_name(default_out.stem + "_newton.json")
+        protocol = {**spec.protocol, **NEWTON, "max_move": a.max_move,
+                    "newton_preconditioner": a.newton_preconditioner}
+        tag = "_newton" if a.newton_preconditioner == "amg" else "_direct"
+        default_out = default_out.with_name(default_out.stem + tag + ".json")
+    if a.shape_regularization > 0:
+        default_out = default_out.with_name(f"{default_out.stem}_ks{a.shape_regularization:g}"
+                                            ".json")
     a.out = a.out or default_out
     if a.report:
         report(spec, a.out)
@@ -202,7 +223,7 @@ def main() -> None:
     for case in a.case or list(spec.cases):
         if case not in spec.cases:
             raise SystemExit(f"--case {case!r}: scene {a.scene} has {', '.join(spec.cases)}")
-        r = run_case(spec, case, protocol)
+        r = run_case(spec, case, protocol, a.shape_regularization)
         data = json.loads(a.out.read_text()) if a.out.exists() else {}
         data[case] = r
         tmp = a.out.with_suffix(".json.partial")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from mdfilm.forces import (AreaLiquid, Bending, Contact, GravityLinear, Indenter, LiquidSprings,
-                           Stretch, TensionField, TiltedGravity)
+                           SheetShape, Stretch, TensionField, TiltedGravity)
 from mdfilm.lattice import build_lattice
 from mdfilm.system import System
 
@@ -28,7 +28,8 @@ def all_terms(lat, youngs=50.0, bending=2.0, rho_g=0.1, contact_strength=10.0,
 def continuum_terms(lat, youngs=50.0, regularization=0.05):
     """The continuum-limit models (issue 12), alternatives to stretch / liquid_springs: the
     force tests run them on the same hard scene as all_terms."""
-    return [TensionField.from_lattice(lat, youngs), AreaLiquid.from_lattice(lat, regularization)]
+    return [TensionField.from_lattice(lat, youngs), AreaLiquid.from_lattice(lat, regularization),
+            SheetShape.from_mesh(lat, regularization)]
 
 
 def rough_configuration(lat, seed=1, xy=0.12, z=0.6):

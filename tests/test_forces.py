@@ -77,7 +77,7 @@ def test_internal_terms_exert_no_net_force(scene):
     system = make_system(lat, terms, pos)
     internal = [t for t in terms if t.internal]
     assert {t.name for t in internal} == {"stretch", "bending", "liquid_springs", "contact",
-                                          "tension_field", "area_liquid"}
+                                          "tension_field", "area_liquid", "sheet_shape"}
     for t in internal:
         f = np.zeros_like(pos)
         system.compute(pos, f, [t])

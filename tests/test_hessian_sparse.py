@@ -219,3 +219,32 @@ def test_bending_is_exact_for_flat_hinges_on_a_graded_mesh():
     z = np.zeros((mesh.n, 3))
     z[:, 2] = np.random.default_rng(8).standard_normal(mesh.n)
     _check_exact(lat, t, pos, dirs + [z])
+
+
+def test_bending_stays_bounded_where_the_slack_sheet_crushes_a_triangle():
+    # The tension-field sheet has no stiffness in compression, so a triangle can collapse
+    # (measured on the R/l_c = 8 graded film: two nodes 0.49 a apart in the reference at
+    # 9.4e-4 a). Flat-hinge gradients g ~ 1/h of the *current* wing heights then gave a
+    # diagonal of 5.8e18 gamma, and CHOLMOD refused the matrix; taken at the reference
+    # (Bending.reference) the matrix is that of the uncrushed hinges, rotated: bounded.
+    # Tolerance: the crushed state's largest entry within 2x the reference state's (the
+    # normals are those of the current triangles; the g's are the same).
+    from mdfilm.config import parse_config
+    from mdfilm.forces.bending import Bending
+    from mdfilm.scene import Scene
+    from test_graded import graded_config
+
+    scene = Scene.from_config(parse_config(graded_config()))
+    mesh = scene.mesh
+    t = Bending.build(scene)
+    assert t.reference is not None
+    pos = np.zeros((mesh.n, 3))
+    pos[:, :2] = mesh.positions[:, :2]
+    ref_max = np.abs(t.hessian_sparse(pos, mesh.box)[2]).max()
+    i, j = (int(v) for v in t.hinges[len(t.hinges) // 2, :2])  # a wing and an edge end
+    assert mesh.is_sheet[i] and mesh.is_sheet[j]
+    crushed = pos.copy()
+    crushed[i, :2] = pos[j, :2] + 1e-6 * (pos[i, :2] - pos[j, :2])
+    vals = t.hessian_sparse(crushed, mesh.box)[2]
+    assert np.isfinite(vals).all()
+    assert np.abs(vals).max() <= 2.0 * ref_max

@@ -25,6 +25,7 @@ from .contact import Contact
 from .gravity_linear import GravityLinear
 from .indenter import Indenter
 from .liquid_springs import LiquidSprings
+from .sheet_shape import SheetShape
 from .stretch import Stretch
 from .tension_field import TensionField
 from .tilted_gravity import TiltedGravity
@@ -78,10 +79,10 @@ def unregister(name: str) -> None:
 
 
 for _cls in (Stretch, Bending, LiquidSprings, GravityLinear, TiltedGravity, Contact, Indenter,
-             TensionField, AreaLiquid):
+             TensionField, AreaLiquid, SheetShape):
     register(_cls)
 
 __all__ = ["TERMS", "register", "unregister", "gravity_of", "probe_of", "bath_stiffness",
            "physics_switches", "switch_value", "Term", "Decision", "LammpsPart", "StencilSlot",
            "ModelSwitch", "LammpsRefusal", "Stretch", "Bending", "LiquidSprings", "GravityLinear",
-           "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid"]
+           "TiltedGravity", "Contact", "Indenter", "TensionField", "AreaLiquid", "SheetShape"]

@@ -152,15 +152,20 @@ def _flat_hinge_gradient(pos, hinges, h, Lx, Ly, iLx, iLy):
 
 
 @nb.njit(cache=True)
-def bending_sparse(pos, box, hinges, C, w, geometric=False):
+def bending_sparse(pos, box, hinges, C, w, geometric=False, ref=None):
     """(rows, cols, vals), 144 a hinge: the flat hinge's rank-one stiffness
     ``c g g^T (x) n n^T``; ``n`` from :func:`_hinge_block`. On the uniform lattice
     (``geometric`` False) ``g = (1, -1, -1, 1)`` on ``(i, j, k, l)`` and ``c`` from
     :func:`_hinge_block` (``theta ~ g . dz (2/sqrt(3))``), whose diagonal blocks
     :func:`bending_hessian` adds; on any other mesh (``geometric``) ``g`` is each hinge's own
-    (:func:`_flat_hinge_gradient`, at ``pos``) and ``c = C w``: the lattice's constants would
-    make a hinge of side ``s`` a factor ``s^2`` too soft (~10^-3 at a graded mesh's probe).
-    Exact for a flat hinge, positive semi-definite everywhere."""
+    (:func:`_flat_hinge_gradient`) and ``c = C w``: the lattice's constants would make a
+    hinge of side ``s`` a factor ``s^2`` too soft (~10^-3 at a graded mesh's probe). That
+    ``g`` is taken at ``ref`` ((N, 3), the mesh's reference positions; ``pos`` when None):
+    ``g ~ 1/h`` of the current wing heights would be unbounded where the tension-field
+    sheet's slack lets a triangle collapse (measured on the R/l_c = 8 graded film: two
+    nodes 0.49 a apart in the reference at 9.4e-4 a, a diagonal of 5.8e18 gamma that no
+    Cholesky factorises). Exact for a flat hinge at its reference shape (rotated or not),
+    positive semi-definite everywhere."""
     nh = hinges.shape[0]
     rows = np.empty(144 * nh, np.int64)
     cols = np.empty(144 * nh, np.int64)
@@ -173,7 +178,7 @@ def bending_sparse(pos, box, hinges, C, w, geometric=False):
         c, nx, ny, nz = _hinge_block(pos, hinges, h, C, w, Lx, Ly, iLx, iLy)
         g = sign
         if geometric:
-            g = _flat_hinge_gradient(pos, hinges, h, Lx, Ly, iLx, iLy)
+            g = _flat_hinge_gradient(pos if ref is None else ref, hinges, h, Lx, Ly, iLx, iLy)
             c = C * w[h] if c != 0.0 else 0.0
         n = (nx, ny, nz)
         for p in range(4):
@@ -201,6 +206,12 @@ class Bending(Term):
         Each hinge's weight relative to Seung–Nelson's ``C = (2/sqrt 3) B``:
         ``(sqrt 3 / 2) |e|^2 / (A_1 + A_2)`` (Grinspun et al. 2003,
         :attr:`mdfilm.mesh.Mesh.hinge_weight`), 1 on the lattice (the default).
+    height : (nh,) float64, optional
+        Each hinge's mean reference triangle height (a, :func:`hinge_height`): the
+        omega bound on a non-uniform mesh.
+    reference : (N, 3) float64, optional
+        The mesh's flat reference positions (a): where :meth:`hessian_sparse` takes each
+        hinge's flat gradient on a non-uniform mesh (the current positions without it).
     """
 
     name = "bending"
@@ -210,7 +221,7 @@ class Bending(Term):
     internal = True
 
     def __init__(self, hinges: np.ndarray, bending_modulus: float, weight=None,
-                 height=None):
+                 height=None, reference=None):
         self.hinges = np.ascontiguousarray(hinges, dtype=np.int64)
         self.bending_modulus = float(bending_modulus)
         self.C = self.hinge_constant(self.bending_modulus)
@@ -218,6 +229,10 @@ class Bending(Term):
         w = np.ones(nh) if weight is None else np.asarray(weight, float)
         self.weight = np.array(np.broadcast_to(w, (nh,)), dtype=np.float64)
         self.uniform = bool(nh == 0 or np.all(self.weight == 1.0))
+        #: (N, 3) reference positions (a), or None: where the preconditioner's flat-hinge
+        #: gradients are taken on a non-uniform mesh (:func:`bending_sparse`)
+        self.reference = None if reference is None else np.ascontiguousarray(reference,
+                                                                              dtype=np.float64)
         # Gershgorin as in bound(): per hinge 4 C w / h^2 (h its triangles' smaller height,
         # sqrt(3)/2 on the lattice) on each of its four particles, summed per particle
         if self.uniform or height is None:
@@ -244,8 +259,10 @@ class Bending(Term):
         mesh = scene.mesh
         if mesh.uniform:
             return cls(mesh.hinges, scene.bending_modulus)
+        ref = np.zeros((mesh.n, 3))
+        ref[:, :2] = mesh.positions[:, :2]  # the flat reference sheet
         return cls(mesh.hinges, scene.bending_modulus, SQRT3 / 2.0 * mesh.hinge_weight,
-                   hinge_height(mesh))
+                   hinge_height(mesh), reference=ref)
 
     @staticmethod
     def hinge_constant(bending_modulus: float) -> float:
@@ -295,7 +312,8 @@ class Bending(Term):
     def hessian_sparse(self, pos, box):
         if self.C <= 0 or len(self.hinges) == 0:
             return EMPTY
-        return bending_sparse(pos, box, self.hinges, self.C, self.weight, not self.uniform)
+        return bending_sparse(pos, box, self.hinges, self.C, self.weight, not self.uniform,
+                              self.reference)
 
     def params(self):
         return {"bending_modulus": self.bending_modulus, "C": self.C,
