@@ -223,6 +223,10 @@ class Domain:
 
 
 #: ``[domain]`` keys that only a graded mesh reads (``mesh`` itself included)
+#: A graded mesh's run deeper than this (l_curv) is warned about: no self-contact there, and
+#: the R/l_c = 8 graded film passed through itself at 0.95 l_curv (none at 0.65; docs/MESH.md)
+GRADED_NO_CONTACT_DEPTH = 0.9
+
 GRADED_ONLY_KEYS = ("mesh", "min_spacing", "film_spacing", "grading", "edge_band")
 
 
@@ -1252,6 +1256,12 @@ def _warn_validity(cfg: Config, warn: list[str]) -> None:
     if ph.gravity == "off":
         warn.append('physics.gravity = "off": the liquid has no capillary length, so the '
                     "theory's comparisons do not apply")
+    depth_ratio = cfg.indenter.depth / cfg.curvature_length
+    if cfg.domain.mesh == "graded" and depth_ratio >= GRADED_NO_CONTACT_DEPTH:
+        warn.append(f"indenter.depth = {_mm(cfg.indenter.depth)} ({depth_ratio:.2g} l_curv) on "
+                    'domain.mesh = "graded": a graded mesh has no self-contact, and the '
+                    f"R/l_c = 8 test film passed through itself by 0.95 l_curv (docs/MESH.md, "
+                    '"Collapsed slack triangles"); depths beyond ~0.9 l_curv are not trusted')
 
     # -- warnings: keys that the chosen mode ignores ------------------------------------
     if pr.mode == "quasistatic":

@@ -115,3 +115,20 @@ def test_a_graded_mesh_over_the_memory_budget_names_the_graded_keys():
     assert msg is not None and "\n" not in msg
     assert msg.startswith("domain.min_spacing / domain.spacing"), msg
     assert budget_problem(10, 10, None, MemoryLimit(1e12, {"big": 1e12})) is None
+
+
+def test_a_graded_run_past_the_self_contact_depth_is_warned_about():
+    # no self-contact on graded meshes: the R/l_c = 8 film passed through itself at 0.95
+    # l_curv (docs/MESH.md), so a run asking for more than GRADED_NO_CONTACT_DEPTH says so
+    from mdfilm.config import GRADED_NO_CONTACT_DEPTH
+
+    shallow = parse_config(graded_config())
+    assert shallow.indenter.depth / shallow.curvature_length < GRADED_NO_CONTACT_DEPTH
+    assert not [w for w in shallow.warnings if "self-contact" in w]
+    d = graded_config()
+    d["indenter"]["depth"] *= 2.0  # 1.2 l_curv
+    deep = parse_config(d)
+    hits = [w for w in deep.warnings if "self-contact" in w]
+    assert len(hits) == 1 and "indenter.depth" in hits[0]
+    lattice = parse_config(tiny_config(depth_over_lcurv=1.2))
+    assert not [w for w in lattice.warnings if "self-contact" in w]

@@ -16,8 +16,7 @@ zero for any similarity (rotation, dilation) of the reference triangle, growing 
 as a triangle degenerates. It carries no stress under isotropic stretching, so the taut
 axisymmetric sheet's tension is unchanged; it resists only the mesh's shear (~kappa gamma,
 against the sheet's ``Y ~ 10^3 gamma``). Off by default (``kappa = 0``: the term is absent);
-its effect on the force is measured in docs/MESH.md ("A shape regulariser for the slack
-sheet").
+its effect on the force is measured in docs/MESH.md ("Collapsed slack triangles").
 
 Positions in ``a``, energies in ``gamma a^2`` (reduced units, :mod:`mdfilm.units`).
 """
