@@ -224,7 +224,8 @@ class Domain:
 
 #: ``[domain]`` keys that only a graded mesh reads (``mesh`` itself included)
 #: A graded mesh's run deeper than this (l_curv) is warned about: no self-contact there, and
-#: the R/l_c = 8 graded film passed through itself at 0.95 l_curv (none at 0.65; docs/MESH.md)
+#: the R/l_c = 8 film on the coarser graded mesh passed through itself at 0.95 l_curv (not at
+#: 0.65; the finer mesh's force there agreed with the lattice's to 0.25 %: docs/MESH.md)
 GRADED_NO_CONTACT_DEPTH = 0.9
 
 GRADED_ONLY_KEYS = ("mesh", "min_spacing", "film_spacing", "grading", "edge_band")
@@ -1260,8 +1261,9 @@ def _warn_validity(cfg: Config, warn: list[str]) -> None:
     if cfg.domain.mesh == "graded" and depth_ratio >= GRADED_NO_CONTACT_DEPTH:
         warn.append(f"indenter.depth = {_mm(cfg.indenter.depth)} ({depth_ratio:.2g} l_curv) on "
                     'domain.mesh = "graded": a graded mesh has no self-contact, and the '
-                    f"R/l_c = 8 test film passed through itself by 0.95 l_curv (docs/MESH.md, "
-                    '"Collapsed slack triangles"); depths beyond ~0.9 l_curv are not trusted')
+                    "R/l_c = 8 test film on the coarser of two graded meshes passed through "
+                    'itself at 0.95 l_curv (docs/MESH.md, "Collapsed slack triangles"); check '
+                    "depths beyond ~0.9 l_curv on a finer mesh")
 
     # -- warnings: keys that the chosen mode ignores ------------------------------------
     if pr.mode == "quasistatic":
