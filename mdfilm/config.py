@@ -185,6 +185,12 @@ class ConfigError(ValueError):
 # The dataclasses (their defaults are the documented defaults; fields without one are required)
 # ---------------------------------------------------------------------------------------------
 
+#: A graded mesh's run deeper than this (l_curv) is warned about: no self-contact there; the
+#: R/l_c = 8 film on the coarser graded mesh was clean at 0.65 l_curv (the deepest depth
+#: checked clean) and had passed through itself at 0.95 (the finer mesh's force there agreed
+#: with the lattice's to 0.25 %: docs/MESH.md)
+GRADED_NO_CONTACT_DEPTH = 0.65
+
 @dataclass(frozen=True)
 class Film:
     """``[film]``, SI."""
@@ -223,11 +229,6 @@ class Domain:
 
 
 #: ``[domain]`` keys that only a graded mesh reads (``mesh`` itself included)
-#: A graded mesh's run deeper than this (l_curv) is warned about: no self-contact there, and
-#: the R/l_c = 8 film on the coarser graded mesh passed through itself at 0.95 l_curv (not at
-#: 0.65; the finer mesh's force there agreed with the lattice's to 0.25 %: docs/MESH.md)
-GRADED_NO_CONTACT_DEPTH = 0.9
-
 GRADED_ONLY_KEYS = ("mesh", "min_spacing", "film_spacing", "grading", "edge_band")
 
 
@@ -1263,7 +1264,7 @@ def _warn_validity(cfg: Config, warn: list[str]) -> None:
                     'domain.mesh = "graded": a graded mesh has no self-contact, and the '
                     "R/l_c = 8 test film on the coarser of two graded meshes passed through "
                     'itself at 0.95 l_curv (docs/MESH.md, "Collapsed slack triangles"); check '
-                    "depths beyond ~0.9 l_curv on a finer mesh")
+                    f"depths beyond {GRADED_NO_CONTACT_DEPTH:g} l_curv on a finer mesh")
 
     # -- warnings: keys that the chosen mode ignores ------------------------------------
     if pr.mode == "quasistatic":

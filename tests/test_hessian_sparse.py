@@ -226,9 +226,9 @@ def test_bending_stays_bounded_where_the_slack_sheet_crushes_a_triangle():
     # (measured on the R/l_c = 8 graded film: two nodes 0.49 a apart in the reference at
     # 9.4e-4 a). Flat-hinge gradients g ~ 1/h of the *current* wing heights then gave a
     # diagonal of 5.8e18 gamma, and CHOLMOD refused the matrix; taken at the reference
-    # (Bending.reference) the matrix is that of the uncrushed hinges, rotated: bounded.
-    # Tolerance: the crushed state's largest entry within 2x the reference state's (the
-    # normals are those of the current triangles; the g's are the same).
+    # (Bending.reference) the matrix is that of the uncrushed hinges: the crushed sheet is
+    # still flat, so the normals (the current triangles') are the same too, and the two
+    # matrices agree to rounding (1e-12 of the largest entry).
     from mdfilm.config import parse_config
     from mdfilm.forces.bending import Bending
     from mdfilm.scene import Scene
@@ -247,4 +247,5 @@ def test_bending_stays_bounded_where_the_slack_sheet_crushes_a_triangle():
     crushed[i, :2] = pos[j, :2] + 1e-6 * (pos[i, :2] - pos[j, :2])
     vals = t.hessian_sparse(crushed, mesh.box)[2]
     assert np.isfinite(vals).all()
-    assert np.abs(vals).max() <= 2.0 * ref_max
+    ref_vals = t.hessian_sparse(pos, mesh.box)[2]
+    assert np.abs(vals - ref_vals).max() <= 1e-12 * ref_max

@@ -11,7 +11,7 @@ from mdfilm.config import ConfigError, parse_config
 from mdfilm.forces import SheetShape
 from mdfilm.scene import Scene
 
-from engine_fixtures import make_system
+from engine_fixtures import fd_forces, make_system
 from run_configs import tiny_config
 from test_graded import graded_config
 
@@ -66,7 +66,8 @@ def test_no_force_under_a_dilation_and_rotation_of_a_graded_sheet():
 def test_energy_grows_without_bound_as_a_sheet_triangle_collapses():
     # what it is for: the slack sheet lets a triangle collapse at no cost (docs/MESH.md);
     # the regulariser's energy grows as 1/A. Crushing one vertex onto its opposite edge's
-    # midpoint from 10 % to 0.1 % of its height multiplies it ~100x (1/A), within 10 %.
+    # midpoint from 0.1 % to 0.01 % of its height multiplies it by 10 (1/A; the Dirichlet
+    # energy D tends to that of the flattened triangle), within 1 %.
     cfg = parse_config(graded_config(film={"shape_regularization": 0.01}))
     scene = Scene.from_config(cfg)
     mesh = scene.mesh
@@ -102,3 +103,25 @@ def test_the_key_is_refused_on_the_bond_sheet_and_absent_at_its_default():
     on = parse_config(graded_config(film={"shape_regularization": 0.01}))
     assert on.identity()["film"]["shape_regularization"] == 0.01
     assert Scene.from_config(on).decisions["sheet_shape"].on
+
+
+def test_forces_match_finite_differences_on_a_rough_graded_sheet():
+    # test_forces.py checks the term on the uniform lattice (equilateral weights); here the
+    # graded mesh's shape-weighted path, on a rough state (in-plane jitter 0.1 of the local
+    # size, out-of-plane 0.3 a). Tolerance as there: central differences with h = 1e-6 err
+    # by ~1e-12 x the stiffness (truncation) and ~1e-16 |U| / h (rounding), far below 1e-6
+    # of the largest force.
+    cfg = parse_config(graded_config(film={"shape_regularization": 0.05}))
+    scene = Scene.from_config(cfg)
+    mesh = scene.mesh
+    term = SheetShape.build(scene)
+    rng = np.random.default_rng(3)
+    pos = _flat(mesh)
+    pos[:, :2] += 0.1 * mesh.min_spacing * rng.uniform(-1, 1, size=(mesh.n, 2))
+    pos[:, 2] += 0.3 * rng.uniform(-1, 1, size=mesh.n)
+    system = make_system(mesh, [term], pos)
+    idx = np.unique(term.triangles[::37].ravel())  # a sample of the sheet's particles
+    f, fd = fd_forces(system, pos, [term], idx=idx)
+    scale = np.abs(f[idx]).max()
+    assert scale > 0
+    assert np.abs(fd[idx] - f[idx]).max() <= 1e-6 * scale

@@ -68,6 +68,12 @@ class SheetShape(AreaLiquid):
         return cls(tris, regularization, shape, area0)
 
     @classmethod
+    def from_lattice(cls, lattice, regularization: float, *args, **kwargs):
+        """:meth:`from_mesh` (the area liquid's constructor would build the liquid's
+        triangles)."""
+        return cls.from_mesh(lattice, regularization)
+
+    @classmethod
     def enabled(cls, config):
         d = cls.model_switch.decision(config)
         if d is not None:
