@@ -58,6 +58,16 @@ EDGE_SHARE = SQRT3 / 12.0
 DEFAULT_REGULARIZATION = 0.01
 
 
+def reference_shape(mesh, tris):
+    """``(area0, cot, shape)`` of the triangles ``tris`` (nt, 3) of ``mesh`` in its reference
+    state: areas (nt,) ``a^2``, the cotangents (nt, 3) of the angles at vertices 0, 1, 2, and
+    the regulariser's edge weights ``q = 4 A_0 cot_0`` (3, nt) on edges 01, 02, 12."""
+    from ..mesh import triangle_geometry
+
+    area0, cot = triangle_geometry(mesh.positions, mesh.box, tris)
+    return area0, cot, 4.0 * area0[None, :] * cot[:, [2, 1, 0]].T
+
+
 @nb.njit(inline="always", cache=True, fastmath=True)
 def _area_element(G, F, j, w, beta, k8, qa, qb, qc):
     """One triangle's ``w A + (kappa/8) S/|m| - beta |r_01|^2`` (gamma = 1; the constant
@@ -259,13 +269,10 @@ class AreaLiquid(TriangleTerm):
         tris, w, beta = cls.triangle_weights(lattice, weighting)
         if getattr(lattice, "uniform", True):
             return cls(tris, w, beta, regularization, surface_tension)
-        from ..mesh import triangle_geometry
-
-        area0, cot = triangle_geometry(lattice.positions, lattice.box, tris)
+        area0, cot, shape = reference_shape(lattice, tris)
         # the springs' share of the sheet edge 0-1: (1/4) cot of the angle at vertex 2
         if weighting == "springs_match":
             beta = np.where(beta != 0.0, 0.25 * cot[:, 2], 0.0)
-        shape = 4.0 * area0[None, :] * cot[:, [2, 1, 0]].T  # edges 01, 02, 12
         return cls(tris, w, beta, regularization, surface_tension, shape, area0)
 
     @classmethod

@@ -259,10 +259,8 @@ class Bending(Term):
         mesh = scene.mesh
         if mesh.uniform:
             return cls(mesh.hinges, scene.bending_modulus)
-        ref = np.zeros((mesh.n, 3))
-        ref[:, :2] = mesh.positions[:, :2]  # the flat reference sheet
         return cls(mesh.hinges, scene.bending_modulus, SQRT3 / 2.0 * mesh.hinge_weight,
-                   hinge_height(mesh), reference=ref)
+                   hinge_height(mesh), reference=mesh.positions)  # the flat reference sheet
 
     @staticmethod
     def hinge_constant(bending_modulus: float) -> float:

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .area_liquid import AreaLiquid
+from .area_liquid import AreaLiquid, reference_shape
 from .base import Decision, LammpsRefusal, ModelSwitch
 
 
@@ -61,10 +61,7 @@ class SheetShape(AreaLiquid):
         tris = tris[sheet[tris].all(axis=1)]
         if getattr(mesh, "uniform", True):
             return cls(tris, regularization)
-        from ..mesh import triangle_geometry
-
-        area0, cot = triangle_geometry(mesh.positions, mesh.box, tris)
-        shape = 4.0 * area0[None, :] * cot[:, [2, 1, 0]].T  # edges 01, 02, 12
+        area0, _, shape = reference_shape(mesh, tris)
         return cls(tris, regularization, shape, area0)
 
     @classmethod
@@ -75,7 +72,7 @@ class SheetShape(AreaLiquid):
 
     @classmethod
     def enabled(cls, config):
-        d = cls.model_switch.decision(config)
+        d = super().enabled(config)  # the model switch
         if d is not None:
             return d
         k = config.film.shape_regularization
